@@ -1,0 +1,45 @@
+"""jaxtele: differentiable, batched JAX kernels for two teleoperation / HRI systems.
+
+1. An assistive agent for avateering a DARWIN-OP humanoid from a Kinect skeleton (seed 1).
+2. A DMP controller for robot-human object handover on a KUKA LWR4+ (seed 2).
+
+Public names are re-exported here; see README.md for a tour.
+"""
+
+from jaxtele.errors import (
+    BundleError,
+    ConfigError,
+    JaxteleError,
+    ModelError,
+    NonFiniteError,
+    RangeError,
+    ShapeError,
+    SourceError,
+    UnknownNameError,
+)
+from jaxtele.kinematics import (
+    Chain,
+    clamp_to_limits,
+    darwin_arm_fk,
+    ee_velocity,
+    fk,
+    fk_jacobian,
+    jacobian,
+    link_frames,
+    load_chain,
+    random_configurations,
+    so3,
+)
+from jaxtele.robots import model_path, urdf_path
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BundleError", "Chain", "ConfigError", "JaxteleError", "ModelError", "NonFiniteError",
+    "RangeError", "ShapeError", "SourceError", "UnknownNameError", "__version__",
+    "clamp_to_limits", "darwin_arm_fk", "ee_velocity", "fk", "fk_jacobian", "jacobian",
+    "link_frames", "load_chain", "model_path", "random_configurations", "so3", "urdf_path",
+]
+
+# --- re-exports added by later modules (keep one block per subpackage) ---
+

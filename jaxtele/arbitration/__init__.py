@@ -1,0 +1,1 @@
+"""jaxtele.arbitration (under construction)."""

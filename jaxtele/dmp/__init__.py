@@ -1,0 +1,1 @@
+"""jaxtele.dmp (under construction)."""

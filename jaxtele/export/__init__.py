@@ -1,0 +1,1 @@
+"""jaxtele.export (under construction)."""

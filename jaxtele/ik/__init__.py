@@ -1,0 +1,1 @@
+"""jaxtele.ik (under construction)."""

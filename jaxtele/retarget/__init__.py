@@ -1,0 +1,1 @@
+"""jaxtele.retarget (under construction)."""

@@ -1,0 +1,1 @@
+"""jaxtele.runtime (under construction)."""
