@@ -35,26 +35,32 @@ def exp(w):
 def log(R):
     """Rotation vector w with ``exp(w) == R``, |w| in [0, pi].
 
-    Safe at the identity (first-order series) and near pi (axis from the symmetric part).
+    The angle is ``atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)`` (finite derivative everywhere);
+    near the identity a series is used, near pi the axis comes from the symmetric part (its sign
+    from the skew part). Value and gradient are finite at both singular points.
     """
     tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cos_th = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    cos_th = (tr - 1.0) / 2.0
     vee = jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    n2 = jnp.dot(vee, vee)
+    pos = n2 > 1e-30
+    n = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)  # |vee| = 2 sin(th)
+    th = jnp.arctan2(n / 2.0, cos_th)
     near_id = cos_th > 1.0 - 1e-6
     near_pi = cos_th < -1.0 + 1e-4
-    safe_cos = jnp.where(near_id | near_pi, 0.0, cos_th)
-    th = jnp.arccos(safe_cos)
-    w_gen = vee * (th / (2.0 * jnp.sin(th)))
-    w_id = 0.5 * vee * (1.0 + (1.0 - jnp.where(near_id, cos_th, 1.0)) / 3.0)
-    # near pi: R ≈ 2 a a^T - I; take the largest diagonal column, fix the sign from vee
-    th_pi = jnp.arccos(jnp.where(near_pi, cos_th, -1.0))
+    # generic: w = vee * th / (2 sin th)
+    n_safe = jnp.where(near_id | near_pi | ~pos, 1.0, n)
+    w_gen = vee * (th / n_safe)
+    # near the identity: th / (2 sin th) = 1/2 (1 + th^2 / 6 + ...)
+    w_id = 0.5 * vee * (1.0 + jnp.where(near_id, th, 0.0) ** 2 / 6.0)
+    # near pi: (R + R^T)/2 - cos I = (1 - cos) a a^T; largest diagonal column gives the axis
     B = (R + R.T) / 2.0 - jnp.where(near_pi, cos_th, -1.0) * jnp.eye(3, dtype=R.dtype)
     k = jnp.argmax(jnp.diag(B))
     col = B[:, k]
     col_n2 = jnp.dot(col, col)
     axis = col / jnp.sqrt(jnp.where(col_n2 > 0, col_n2, 1.0))
     sgn = jnp.where(jnp.dot(axis, vee) < 0, -1.0, 1.0)
-    w_pi = sgn * axis * th_pi
+    w_pi = sgn * axis * th
     return jnp.where(near_id, w_id, jnp.where(near_pi, w_pi, w_gen))
 
 
