@@ -43,3 +43,6 @@ __all__ = [
 
 # --- re-exports added by later modules (keep one block per subpackage) ---
 
+from jaxtele.dmp import dmp_rollout, handover_dmp, min_jerk  # noqa: E402
+
+__all__ += ["dmp_rollout", "handover_dmp", "min_jerk"]
