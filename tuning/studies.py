@@ -203,7 +203,8 @@ def analyse_avateering(design: AvateeringDesign, out: AvateeringOutcome, n_users
                 higher = (pt["t"] < 0) if pt["a"] == "FREE" else (pt["t"] > 0)
                 sig[other] = bool(pt["significant"] and higher)
         res["agent_beats_free_holm"] = sig
-    return {"techniques": techniques, "tests": res,
+    top = {k: res.pop(k) for k in ("grasp_ratio_vs_free", "agent_beats_free_holm") if k in res}
+    return {"techniques": techniques, "tests": res, **top,
             "per_user": {"grasp_rate": g_tab.tolist(), "release_rate": r_tab.tolist()}}
 
 
