@@ -46,3 +46,7 @@ __all__ = [
 from jaxtele.dmp import dmp_rollout, handover_dmp, min_jerk  # noqa: E402
 
 __all__ += ["dmp_rollout", "handover_dmp", "min_jerk"]
+
+from jaxtele.ik import IKResult, dls_ik, prioritized_ik  # noqa: E402
+
+__all__ += ["IKResult", "dls_ik", "prioritized_ik"]
