@@ -413,4 +413,4 @@ def random_configurations(chain: Chain, key, n: int, margin: float = 0.0) -> jax
     lo = jnp.where(jnp.isfinite(chain.lower), chain.lower + margin, -jnp.pi)
     hi = jnp.where(jnp.isfinite(chain.upper), chain.upper - margin, jnp.pi)
     u = jax.random.uniform(key, (n, chain.n), dtype=jnp.result_type(float))
-    return lo + (hi - lo) * u
+    return lo[None, :] + (hi - lo)[None, :] * u

@@ -1,0 +1,64 @@
+"""Sharded = unsharded on 8 forced CPU devices (run in a subprocess: the flag must precede JAX init)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+_SCRIPT = textwrap.dedent("""
+    import json, jax, jax.numpy as jnp, numpy as np
+    import jaxtele as jt
+    from jaxtele.parallel import sharded_map, device_summary
+    assert len(jax.devices()) == 8, jax.devices()
+    ch = jt.load_chain("lwr4")
+    # 1) batched FK + Jacobian over 1003 configurations (not a multiple of 8: padding path)
+    qs = jt.random_configurations(ch, jax.random.PRNGKey(0), 1003)
+    ref = jax.jit(jax.vmap(jt.fk_jacobian, in_axes=(None, 0)))(ch, qs)
+    out = sharded_map(jt.fk_jacobian, ch, qs, in_axes=(None, 0))
+    same_fk = all(bool(jnp.array_equal(a, b)) for a, b in zip(ref, out))
+    # 2) a seeded Monte Carlo: per-trial keys split before sharding, noisy reach success
+    def trial(key, radius):
+        q = jax.random.uniform(key, (7,), minval=-1.0, maxval=1.0)
+        p = jt.fk(ch, q)[0]
+        noise = 0.01 * jax.random.normal(jax.random.fold_in(key, 1), (3,))
+        return jnp.linalg.norm(p + noise) < radius
+    keys = jax.random.split(jax.random.PRNGKey(42), 4099)
+    r = jnp.float32(0.9)
+    ref_mc = jax.jit(jax.vmap(trial, in_axes=(0, None)))(keys, r)
+    out_mc = sharded_map(trial, keys, r, in_axes=(0, None))
+    print(json.dumps({"same_fk": same_fk, "same_mc": bool(jnp.array_equal(ref_mc, out_mc)),
+                      "rate": float(out_mc.mean()), "shape": list(out[2].shape),
+                      "devices": device_summary()["n_devices"]}))
+""")
+
+
+def test_sharded_equals_unsharded_on_8_cpu_devices():
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=8").strip()
+    env["JAX_PLATFORMS"] = "cpu"
+    res = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["devices"] == 8
+    assert out["shape"] == [1003, 6, 7]
+    assert out["same_fk"] and out["same_mc"]
+    assert 0.0 < out["rate"] < 1.0  # the check is not vacuous
+
+
+def test_single_device_sharded_map_matches_vmap():
+    import jax
+    import jax.numpy as jnp
+
+    import jaxtele as jt
+    from jaxtele.parallel import sharded_map
+
+    ch = jt.load_chain("darwin_right_arm")
+    qs = jt.random_configurations(ch, jax.random.PRNGKey(3), 37)
+    a = sharded_map(lambda q: jt.fk(ch, q)[0], qs)
+    b = jax.vmap(lambda q: jt.fk(ch, q)[0])(qs)
+    assert a.shape == (37, 3)
+    assert bool(jnp.allclose(a, b, atol=1e-6))
