@@ -50,6 +50,8 @@ from jaxtele._validate import check_finite, check_positive, check_shape, is_trac
 from jaxtele.dmp.basis import basis_centers_widths, forcing
 from jaxtele.errors import RangeError, ShapeError
 
+TRACE_COUNTS = {"step": 0, "rollout": 0}  # incremented at trace time only (no-retrace tests)
+
 SIGMA_MIN = 1e-6  # floor on sigma inside the kernels (sigma -> 0 gives a step gate, no NaN)
 
 # Defaults (see module docstring): nominal 1 s motion, transition at mid-reach.
@@ -248,6 +250,7 @@ def step(p: DMPParams, state: DMPState, goal, goal_vel, dt) -> DMPState:
     Returns the state at ``t + dt``. No validation here (it runs in the real-time loop): validate
     once with :func:`init_state`.
     """
+    TRACE_COUNTS["step"] += 1
     return _interval(p, state, goal, goal_vel, goal + goal_vel * dt, goal_vel, dt)
 
 
@@ -256,6 +259,17 @@ def step(p: DMPParams, state: DMPState, goal, goal_vel, dt) -> DMPState:
 
 def goal_velocity(goal_traj, dt, method: str = "central", tc: float = 0.03,
                   max_speed: float | None = None):
+    """Goal velocity from a sampled goal trajectory (T, d) -> (T, d), m/s (jit-compiled).
+
+    See :func:`_goal_velocity` for the filters.
+    """
+    if method not in ("central", "causal"):
+        raise RangeError(f"goal_velocity: method must be 'central' or 'causal', got {method!r}")
+    return _goal_velocity_jit(jnp.asarray(goal_traj), dt, method, tc, max_speed)
+
+
+def _goal_velocity(goal_traj, dt, method: str = "central", tc: float = 0.03,
+                   max_speed: float | None = None):
     """Goal velocity from a sampled goal trajectory (T, d) -> (T, d), m/s.
 
     Filters (documented choice):
@@ -303,10 +317,14 @@ def goal_velocity(goal_traj, dt, method: str = "central", tc: float = 0.03,
     return gd
 
 
+_goal_velocity_jit = jax.jit(_goal_velocity, static_argnames=("method", "tc", "max_speed"))
+
+
 # ------------------------------------------------------------------------------------ rollout
 
 
 def _rollout_impl(p, x0, goal_traj, goal_vel, dt, return_state: bool, interp: str):
+    TRACE_COUNTS["rollout"] += 1
     st0 = _init_state(p, x0)
     if goal_traj.shape[0] == 1:
         sts = jax.tree_util.tree_map(lambda a: a[None], st0)

@@ -63,8 +63,13 @@ def handover_orientation(R_start, R_forearm, R_delivery, t, p: DMPParams, *, R_f
       w_forearm: (3,) forearm angular velocity (world, rad/s), default 0.
       start, end: blend window in nominal seconds (see :func:`orientation_blend`).
 
-    Returns ``(R_tgt (3, 3), w_tgt (3,))``.
+    Returns ``(R_tgt (3, 3), w_tgt (3,))``. jit-compiled; batch with vmap.
     """
+    return _orientation_jit(R_start, R_forearm, R_delivery, t, p, R_forearm0, w_forearm,
+                            start, end)
+
+
+def _orientation(R_start, R_forearm, R_delivery, t, p, R_forearm0, w_forearm, start, end):
     dtype = p.tau.dtype
     R_start = jnp.asarray(R_start, dtype)
     R_forearm = jnp.asarray(R_forearm, dtype)
@@ -84,3 +89,6 @@ def handover_orientation(R_start, R_forearm, R_delivery, t, p: DMPParams, *, R_f
     S = Rdot @ R.T
     w = 0.5 * jnp.stack([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
     return R, w
+
+
+_orientation_jit = jax.jit(_orientation)
