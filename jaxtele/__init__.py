@@ -50,3 +50,27 @@ __all__ += ["dmp_rollout", "handover_dmp", "min_jerk"]
 from jaxtele.ik import IKResult, dls_ik, prioritized_ik  # noqa: E402
 
 __all__ += ["IKResult", "dls_ik", "prioritized_ik"]
+
+from jaxtele.arbitration import (  # noqa: E402
+    TECHNIQUES,
+    AgentParams,
+    AgentState,
+    Faces,
+    Obs,
+    agent_step,
+    default_agent_params,
+    init_agent_state,
+    make_agent_step,
+    plank_faces,
+    technique_id,
+)
+from jaxtele.retarget import (  # noqa: E402
+    NITE_JOINTS,
+    mirror_right_to_left,
+    pose_skeleton,
+    retarget,
+)
+
+__all__ += ["TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "agent_step",
+            "default_agent_params", "init_agent_state", "make_agent_step", "plank_faces",
+            "technique_id", "NITE_JOINTS", "mirror_right_to_left", "pose_skeleton", "retarget"]

@@ -1,1 +1,36 @@
-"""jaxtele.arbitration (under construction)."""
+"""The assistive avateering agent of seed 1 (§III, §IV): acquisition, locality, JIT field, the five
+techniques, grasp lock and release, in hard (run-time) and soft (fitting) forms."""
+
+from jaxtele.arbitration.agent import (
+    IK_ITERS,
+    TECHNIQUES,
+    AgentParams,
+    AgentState,
+    Obs,
+    agent_step,
+    default_agent_params,
+    init_agent_state,
+    make_agent_step,
+    make_obs,
+    rollout,
+    scale_temperatures,
+    technique_id,
+)
+from jaxtele.arbitration.geometry import (
+    Faces,
+    RayHit,
+    jit_field,
+    jit_gate,
+    jit_terms,
+    locality,
+    locality_terms,
+    plank_faces,
+    ray_faces,
+)
+
+__all__ = [
+    "IK_ITERS", "TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "RayHit", "agent_step",
+    "default_agent_params", "init_agent_state", "jit_field", "jit_gate", "jit_terms", "locality",
+    "locality_terms", "make_agent_step", "make_obs", "plank_faces", "ray_faces", "rollout",
+    "scale_temperatures", "technique_id",
+]

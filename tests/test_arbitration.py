@@ -1,0 +1,535 @@
+"""Tests of the assistive avateering agent (jaxtele.arbitration, seed 1 §III–IV, Figs. 1–4).
+
+References independent of the kernels under test:
+
+* MuJoCo C: end-effector positions (``mj_kinematics``) of the shipped Darwin model, ray casts
+  (``mj_ray``) against a box geom;
+* SciPy ``least_squares`` on MuJoCo FK for the scenario poses (not our DLS);
+* hand-built geometry of the seed's figures: the plank of the study scene (16 x 11.6 x 2.4 cm on
+  the crate in front of Darwin), face planes written out as numbers, contact = pad on the face;
+* brute-force 1-D search over θ1 with MuJoCo FK for the 2-DOF (CCD) optimum.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+import jaxtele as jt
+import jaxtele.arbitration as ar
+from jaxtele.errors import ShapeError, UnknownNameError
+
+DT = 1.0 / 30.0
+PLANK_CENTER = np.array([0.16, 0.0, -0.11])
+PLANK_SIZE = np.array([0.16, 0.116, 0.024])
+# right side face: plane y = -0.058, outward normal -y, x in [0.08, 0.24], z in [-0.122, -0.098]
+FACE_Y = 0.058
+X_MIN, X_MAX = 0.08, 0.24
+
+
+def faces(dtype=None):
+    c = jnp.asarray(PLANK_CENTER, dtype)
+    return ar.plank_faces(c, jnp.zeros((), c.dtype), jnp.asarray(PLANK_SIZE, c.dtype))
+
+
+@functools.lru_cache(maxsize=1)
+def _mj():
+    m = mujoco.MjModel.from_xml_path(str(jt.model_path("darwin")))
+    return m, mujoco.MjData(m)
+
+
+_JOINTS = (("j_shoulder_r", "j_high_arm_r", "j_low_arm_r"), ("j_shoulder_l", "j_high_arm_l",
+                                                             "j_low_arm_l"))
+
+
+def mj_ee(q):
+    """MuJoCo ee_r / ee_l positions (2, 3) for arm angles q (2, 3)."""
+    m, d = _mj()
+    q = np.asarray(q, float)
+    for a in range(2):
+        for j in range(3):
+            d.qpos[m.joint(_JOINTS[a][j]).qposadr[0]] = q[a, j]
+    mujoco.mj_kinematics(m, d)
+    return np.stack([d.site("ee_r").xpos.copy(), d.site("ee_l").xpos.copy()])
+
+
+def mj_ik(target_r, seed=(0.6, 0.0, 0.6)):
+    """Right-arm angles reaching target_r (SciPy on MuJoCo FK); left arm = mirror image."""
+    def res(q3):
+        return mj_ee(np.stack([q3, q3]))[0] - target_r
+    sol = least_squares(res, np.asarray(seed, float), bounds=([-3.1, -0.8, -0.3], [3.1, 1.6, 2.2]),
+                        xtol=1e-12, ftol=1e-12)
+    assert np.linalg.norm(res(sol.x)) < 1e-6
+    return sol.x
+
+
+def contact_oracle(q):
+    """Pad touches the side face: ee within 1 mm of / through the plane and inside the face."""
+    p = mj_ee(q)
+    c = np.zeros(2)
+    for a, sgn in ((0, -1.0), (1, 1.0)):
+        inside = sgn * p[a, 1] <= FACE_Y + 1e-3
+        on_face = (X_MIN <= p[a, 0] <= X_MAX) and abs(p[a, 2] - PLANK_CENTER[2]) <= 0.012 + 0.025
+        c[a] = float(inside and on_face)
+    return c
+
+
+@functools.lru_cache(maxsize=None)
+def stepper(technique, soft=False, mirror=False):
+    return ar.make_agent_step(technique, soft=soft, mirror=mirror)
+
+
+def closed_loop(technique, q_user_seq, params=None, mirror=False, contact=True, lean=None,
+                valid=None, q0=None):
+    """Run the agent with a perfect one-tick-latency position servo (q_robot = last q_cmd)."""
+    P = ar.default_agent_params() if params is None else params
+    step = stepper(technique, mirror=mirror)
+    q_robot = np.asarray(q_user_seq[0] if q0 is None else q0, np.float32)
+    s = ar.init_agent_state(jnp.asarray(q_robot))
+    fs = faces()
+    qs, infos = [], []
+    for k, qu in enumerate(q_user_seq):
+        c = contact_oracle(q_robot) if contact else np.zeros(2)
+        obs = ar.make_obs(jnp.asarray(qu, jnp.float32), jnp.asarray(q_robot), fs, contact=c,
+                          valid=True if valid is None else valid[k], dt=DT,
+                          lean_rad=0.0 if lean is None else lean[k])
+        s, qc, info = step(P, s, obs)
+        q_robot = np.asarray(qc)
+        qs.append(q_robot)
+        infos.append(jax.tree.map(np.asarray, info))
+    return np.stack(qs), infos, s
+
+
+def both(q3):
+    return np.stack([q3, q3])
+
+
+# grasp pose: right pad centre on the right side face at the plank's mid-depth/height
+Q_GRASP = None
+
+
+def q_grasp():
+    global Q_GRASP
+    if Q_GRASP is None:
+        Q_GRASP = mj_ik(np.array([0.16, -FACE_Y, -0.11]))
+    return Q_GRASP
+
+
+# --------------------------------------------------------------------------- names, geometry
+
+
+def test_public_names_and_technique_ids():
+    assert ar.TECHNIQUES == ("FREE", "NO_DOF", "NO_DOF_JIT", "ONE_DOF", "TWO_DOF")
+    assert [ar.technique_id(n) for n in ar.TECHNIQUES] == [0, 1, 2, 3, 4]
+    assert ar.technique_id("two_dof") == 4
+    with pytest.raises(UnknownNameError, match="THREE_DOF"):
+        ar.technique_id("THREE_DOF")
+    with pytest.raises(UnknownNameError):
+        ar.default_agent_params(radius=0.1)
+    for name in ("agent_step", "AgentParams", "AgentState", "Obs", "plank_faces", "TECHNIQUES",
+                 "technique_id", "default_agent_params", "init_agent_state"):
+        assert hasattr(jt, name), name
+    with pytest.raises(ShapeError):
+        ar.init_agent_state(np.zeros((3, 2)))
+
+
+def test_plank_faces_match_hand_geometry():
+    f = faces()
+    np.testing.assert_allclose(f.center, [[0.16, -0.058, -0.11], [0.16, 0.058, -0.11]], atol=1e-7)
+    np.testing.assert_allclose(f.normal, [[0, -1, 0], [0, 1, 0]], atol=1e-7)
+    np.testing.assert_allclose(f.half, [[0.08, 0.012], [0.08, 0.012]], atol=1e-7)
+    np.testing.assert_allclose(np.cross(f.u, f.v), f.normal, atol=1e-7)
+    # yawed box: face centres rotate with the box
+    f2 = ar.plank_faces(jnp.array([0.1, 0.0, 0.0]), jnp.array(np.pi / 2), jnp.array([0.2, 0.1, 0.05]),
+                        which="all")
+    assert f2.center.shape == (6, 3)
+    np.testing.assert_allclose(f2.center[0], [0.1 + 0.05, 0.0, 0.0], atol=1e-6)  # -y_box = +x_world
+    np.testing.assert_allclose(f2.normal[0], [1.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_ray_hits_match_mujoco_mj_ray(x64):
+    """True hits: our ray/face intersection equals mj_ray against a box geom of the same size."""
+    size = np.array([0.16, 0.116, 0.024])
+    center = np.array([0.16, 0.02, -0.11])
+    yaw = 0.3
+    xml = f"""<mujoco><worldbody><body pos="{center[0]} {center[1]} {center[2]}"
+        euler="0 0 {yaw}"><geom type="box" size="{size[0]/2} {size[1]/2} {size[2]/2}"/></body>
+        </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    f = ar.plank_faces(jnp.asarray(center), jnp.asarray(yaw), jnp.asarray(size), which="all")
+    P = ar.default_agent_params(goal_inset_m=0.0, ray_margin_m=1e-9, ray_max_cos=-1e-3,
+                                front_margin_m=0.0, ray_length_m=1.0)
+    rng = np.random.default_rng(0)
+    n_hit = 0
+    for _ in range(60):
+        o = center + rng.uniform(-0.3, 0.3, 3)
+        aim = center + rng.uniform(-0.5, 0.5, 3) * size
+        dvec = aim - o
+        geomid = np.zeros(1, np.int32)
+        dist = mujoco.mj_ray(m, d, o, dvec / np.linalg.norm(dvec), None, 1, -1, geomid)
+        h = ar.ray_faces(jnp.asarray(o), jnp.asarray(dvec), f, P)
+        if dist < 0:
+            continue
+        n_hit += 1
+        assert float(h.hit) == 1.0
+        np.testing.assert_allclose(float(h.t), dist, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(h.point), o + dist * dvec / np.linalg.norm(dvec),
+                                   atol=1e-9)
+    assert n_hit > 30
+
+
+def test_grazing_ray_acquires_the_closest_face_point(x64):
+    """A forearm ray parallel to the side face, 1 cm outside it: the seed's 'or the closest point'."""
+    P = ar.default_agent_params()
+    o = np.array([0.05, -0.068, -0.11])
+    h = ar.ray_faces(jnp.asarray(o), jnp.array([1.0, 0.0, 0.0]), faces(jnp.float64), P)
+    assert float(h.hit) == 1.0
+    np.testing.assert_allclose(float(h.dist), 0.01, atol=1e-9)
+    assert abs(float(h.point[1]) + FACE_Y) < 1e-12           # on the face plane
+    assert X_MIN + 0.01 - 1e-9 <= float(h.point[0]) <= X_MIN + 0.02  # nearest part, inset 1 cm
+    far = ar.ray_faces(jnp.array([0.05, -0.12, -0.11]), jnp.array([1.0, 0.0, 0.0]),
+                       faces(jnp.float64), P)
+    assert float(far.hit) == 0.0                              # 6.2 cm away: beyond the margin
+
+
+# --------------------------------------------------------------------------- Fig. 1 / Fig. 2
+
+
+def _single_tick(technique, q_prev, q_now, params=None, goal_state=None):
+    """One tick from a state whose previous robot angles are q_prev (sets the ee velocity)."""
+    P = ar.default_agent_params() if params is None else params
+    s = ar.init_agent_state(jnp.asarray(q_prev, jnp.float32))
+    if goal_state is not None:
+        s = goal_state._replace(q_robot_prev=jnp.asarray(q_prev, jnp.float32),
+                                q_cmd=jnp.asarray(q_prev, jnp.float32))
+    obs = ar.make_obs(jnp.asarray(q_now, jnp.float32), jnp.asarray(q_now, jnp.float32), faces())
+    return stepper(technique)(P, s, obs)
+
+
+def test_fig1_behind_plane_z_no_activation_then_inside_activates():
+    """Fig. 1: goal acquired while the hand is still in front of the plank's near face (behind
+    plane Z) -> no activation; the next tick the hand is beside the face -> activation, and from
+    the following tick the agent drives the arm to the acquired goal."""
+    qa = mj_ik(np.array([0.065, -0.066, -0.11]), seed=q_grasp())   # x < X_MIN - 1 cm margin
+    qb = mj_ik(np.array([0.095, -0.066, -0.11]), seed=q_grasp())   # beside the face
+    for q, x in ((qa, 0.065), (qb, 0.095)):
+        assert abs(mj_ee(both(q))[0, 0] - x) < 1e-6
+    seq = [both(qa)] * 3 + [both(qb)] * 12
+    qs, infos, _ = closed_loop("NO_DOF", seq, contact=False)
+    assert infos[0]["has_goal"][0] == 1.0                 # ray acquired a goal on the face
+    assert abs(infos[0]["goal"][0][1] + FACE_Y) < 1e-6
+    assert [i["locality"][0] for i in infos[:3]] == [0.0, 0.0, 0.0]
+    assert [i["active"][0] for i in infos[:3]] == [0.0, 0.0, 0.0]
+    np.testing.assert_allclose(qs[:4, 0], np.stack([qa, qa, qa, qb]), atol=1e-6)  # user control
+    assert infos[3]["locality"][0] == 1.0 and infos[3]["active"][0] == 1.0
+    # next time-step: the agent moves the arm off the user's pose toward the goal
+    assert np.abs(qs[4, 0] - qb).max() > 1e-3
+    goal = infos[3]["goal"][0]
+    d_user = np.linalg.norm(mj_ee(both(qb))[0] - goal)
+    d_end = np.linalg.norm(mj_ee(qs[-1])[0] - (goal - ar.default_agent_params().squeeze_m
+                                               * np.array([0.0, -1.0, 0.0])))
+    assert d_end < 2e-3 < d_user
+
+
+def _jit_pair(v_dir, speed, q_at):
+    """(q_prev, q_now) with the ee at FK(q_at) moving at v = speed * v_dir (one tick apart)."""
+    p_now = mj_ee(both(q_at))[0]
+    p_prev = p_now - np.asarray(v_dir) / np.linalg.norm(v_dir) * speed * DT
+    return both(mj_ik(p_prev, seed=q_at)), both(q_at)
+
+
+@pytest.fixture(scope="module")
+def q_near():
+    # hand 2.5 cm outside the right side face, mid plank, inside the locality
+    return mj_ik(np.array([0.15, -FACE_Y - 0.025, -0.11]), seed=q_grasp())
+
+
+def test_fig2_jit_activation_needs_angle_and_speed(q_near):
+    P = ar.default_agent_params()
+    normal_in = np.array([0.0, 1.0, 0.0])                    # toward the face (-n)
+    cases = {
+        "fast_normal": (normal_in, 0.30, 1.0),
+        "oblique": (np.array([np.cos(1.0), np.sin(1.0), 0.0]), 0.30, 0.0),  # 57° from the normal
+        "slow": (normal_in, 0.01, 0.0),                        # below the speed / field threshold
+        "away": (-normal_in, 0.30, 0.0),
+    }
+    for name, (vdir, speed, expect) in cases.items():
+        q_prev, q_now = _jit_pair(vdir, speed, q_near)
+        # independent velocity and angle from MuJoCo finite differences
+        v = (mj_ee(q_now)[0] - mj_ee(q_prev)[0]) / DT
+        ang = np.arccos(np.clip(v @ normal_in / np.linalg.norm(v), -1, 1))
+        s, qc, info = _single_tick("NO_DOF_JIT", q_prev, q_now, P)
+        assert info["locality"][0] == 1.0, name
+        np.testing.assert_allclose(float(info["approach_angle_rad"][0]), ang, atol=2e-3)
+        np.testing.assert_allclose(float(info["speed_m_s"][0]), np.linalg.norm(v), rtol=2e-3)
+        assert float(info["active"][0]) == expect, name
+        # plain NO_DOF activates on locality alone
+        assert float(_single_tick("NO_DOF", q_prev, q_now, P)[2]["active"][0]) == 1.0
+        if expect:
+            # the agent takes control at the next time-step
+            obs = ar.make_obs(jnp.asarray(q_now, jnp.float32), qc, faces())
+            _, qc2, info2 = stepper("NO_DOF_JIT")(P, s, obs)
+            assert np.abs(np.asarray(qc2)[0] - q_now[0]).max() > 1e-3
+            assert float(info2["authority"][0]) == 1.0
+            np.testing.assert_allclose(qc, q_now, atol=1e-6)   # activation tick: still the user
+
+
+def test_fig2_field_grows_with_distance(x64):
+    """Slow approaches activate near the surface, not far from it (the field shrinks near it)."""
+    P = ar.default_agent_params()
+    n = jnp.array([0.0, -1.0, 0.0])
+    c = jnp.array([0.16, -FACE_Y, -0.11])
+    v = jnp.array([0.0, 0.08, 0.0])                           # 8 cm/s straight in
+    near = ar.jit_gate(c + jnp.array([0.0, -0.01, 0.0]), v, c, n, P)
+    far = ar.jit_gate(c + jnp.array([0.0, -0.05, 0.0]), v, c, n, P)
+    # closed form: required speed = base + growth * d = 0.05 + 1.5 d
+    assert float(near) == 1.0 and 0.05 + 1.5 * 0.01 < 0.08
+    assert float(far) == 0.0 and 0.05 + 1.5 * 0.05 > 0.08
+    np.testing.assert_allclose(ar.jit_field(c + jnp.array([0.0, -0.05, 0.0]), c, n, P),
+                               [0.0, 0.125, 0.0], atol=1e-12)
+
+
+# --------------------------------------------------------------------------- 1-DOF, 2-DOF
+
+
+def test_one_dof_user_keeps_roll_and_roll_away_deactivates(q_near):
+    qn = q_near
+    ramp = [qn + np.array([0.0, 0.0, 0.0])] * 8
+    roll_away = [qn + np.array([0.0, 0.06 * k, 0.0]) for k in range(1, 16)]
+    after = [roll_away[-1]] * 70
+    seq = [both(q) for q in ramp + roll_away + after]
+    qs, infos, _ = closed_loop("ONE_DOF", seq, contact=False)
+    act = np.array([i["active"][0] for i in infos])
+    assert act[0] == 1.0
+    on = np.nonzero(act)[0]
+    # while active the command's roll is the user's roll, pitch and elbow are the agent's
+    for k in on[1:]:
+        assert abs(qs[k, 0, 1] - seq[k][0, 1]) < 1e-6
+    assert np.abs(qs[on[-1], 0, [0, 2]] - seq[on[-1]][0, [0, 2]]).max() > 1e-3
+    # rolling outward leaves the locality: the agent deactivates before any contact
+    k_off = on[-1] + 1
+    assert k_off < len(ramp) + len(roll_away)
+    assert infos[k_off]["locality"][0] == 0.0 and act[k_off:].max() == 0.0
+    # ... and the arm recalibrates to user space (rate-limited blend, 1 / recal_rate = 2 s)
+    auth = np.array([i["authority"][0] for i in infos])
+    assert 0.0 < auth[k_off + 5] < 1.0
+    np.testing.assert_allclose(qs[-1, 0], seq[-1][0], atol=1e-5)
+
+
+def test_two_dof_converges_in_plane_while_user_holds_roll_and_elbow():
+    P = ar.default_agent_params()
+    q_star = mj_ik(np.array([0.15, -FACE_Y - 0.004, -0.105]), seed=q_grasp())
+    q_user = q_star + np.array([-0.12, 0.0, 0.0])            # user's pitch off, θ3/θ5 on target
+    seq = [both(q_user)] * 30
+    qs, infos, _ = closed_loop("TWO_DOF", seq, P, contact=False)
+    assert infos[0]["active"][0] == 1.0
+    goal = infos[0]["goal"][0]
+    # θ3, θ5 are the user's on every tick; only θ1 changes
+    np.testing.assert_allclose(qs[:, 0, 1:], np.broadcast_to(q_user[1:], (30, 2)), atol=1e-6)
+    # brute-force optimum of θ1 (MuJoCo FK) for the user's θ3, θ5 and the acquired goal
+    grid = np.linspace(q_user[0] - 0.6, q_user[0] + 0.6, 2401)
+    dist = [np.linalg.norm(mj_ee(both(np.array([t, q_user[1], q_user[2]])))[0]
+                           - (goal + P.squeeze_m * np.array([0, 1.0, 0]))) for t in grid]
+    th_best = grid[int(np.argmin(dist))]
+    # within N = 10 frames (rate limit 2 rad/s * dt) it sits at the optimum
+    k_conv = next(k for k in range(30) if abs(qs[k, 0, 0] - th_best) < 1e-3)
+    assert k_conv <= 10
+    np.testing.assert_allclose(qs[-1, 0, 0], th_best, atol=1e-3)
+    p_end = mj_ee(qs[-1])[0]
+    assert abs(p_end[1] - mj_ee(both(q_user))[0, 1]) < 1e-9 + 1e-6   # lateral: the user's
+    assert np.linalg.norm((p_end - goal)[[0, 2]]) < 0.01              # in-plane: at the goal
+
+
+# --------------------------------------------------------------------------- Axiom 4: lock, release
+
+
+def _grasp_then_transport(technique="NO_DOF"):
+    P = ar.default_agent_params()
+    qg = q_grasp()
+    q_out = mj_ik(np.array([0.15, -FACE_Y - 0.03, -0.105]), seed=qg)
+    approach = [q_out] * 25
+    rng = np.random.default_rng(3)
+    lift = [q_out + np.array([0.008 * k, 0.0, 0.0]) for k in range(1, 31)]
+    # inadvertent drift: the user's arms open and wander during the transport
+    drift = [lift[-1] + np.array([0.0, 0.1 * np.sin(0.2 * k) + 0.08, 0.05 * np.sin(0.3 * k)])
+             + rng.normal(0, 0.01, 3) for k in range(40)]
+    seq_r = approach + lift + drift
+    seq = [both(q) for q in seq_r]
+    lean = [0.0] * (len(approach) + len(lift)) + [0.3] * len(drift)   # walking while carrying
+    return P, seq, lean
+
+
+def test_grasp_lock_holds_through_transport_with_drift_and_releases_on_gesture():
+    P, seq, lean = _grasp_then_transport()
+    # 1. a one-arm spread is not the release gesture
+    n0 = len(seq)
+    one_arm = [np.array([seq[-1][0] + [0, 1.0, 0], seq[-1][1]]) for _ in range(15)]
+    # 2. both arms flung wide for 0.5 s: release
+    spread = [both(seq[-1][0] + [0.0, 1.1, -0.3])] * 75
+    full = seq + one_arm + spread
+    lean_full = lean + [0.0] * (len(one_arm) + len(spread))
+    qs, infos, _ = closed_loop("NO_DOF", full, P, lean=lean_full)
+    locked = np.array([i["locked"] for i in infos])
+    k_lock = int(np.argmax(locked > 0))
+    assert locked[k_lock] == 1.0 and k_lock < 25
+    # locked from the grasp through lift, drift and the one-arm spread
+    assert locked[k_lock:n0 + len(one_arm)].min() == 1.0
+    released = np.array([i["released"] for i in infos])
+    assert released[:n0 + len(one_arm)].max() == 0.0
+    # the pads stay on their grasp points laterally (squeeze held) despite the user's drift
+    ee = np.stack([mj_ee(q) for q in qs[k_lock + 3:n0 + len(one_arm)]])
+    assert np.abs(ee[:, 0, 1] + FACE_Y + P.squeeze_m).max() < 2e-3
+    assert np.abs(ee[:, 1, 1] - FACE_Y - P.squeeze_m).max() < 2e-3
+    ee_user = np.stack([mj_ee(q) for q in full[k_lock + 3:n0]])
+    assert np.abs(ee_user[:, 0, 1] + FACE_Y).max() > 0.02      # the user's hand wandered > 2 cm
+    # the lift (common mode) is carried: both pads rose with the user's hands
+    rise = mj_ee(qs[n0 - 1])[:, 2] - mj_ee(qs[k_lock + 3])[:, 2]
+    assert rise.min() > 0.02
+    # walking gesture while carrying
+    assert infos[n0 - 1]["base_cmd"][0] > 0.0
+    # release after the hold time (0.3 s = 9 ticks) of the two-arm gesture
+    k_rel = int(np.argmax(released > 0))
+    assert n0 + len(one_arm) + 8 <= k_rel <= n0 + len(one_arm) + 10
+    assert locked[k_rel:].max() == 0.0
+    # recalibration back to user space: linear authority decay at recal_rate_1_s (Fig. 4)
+    auth = np.array([i["authority"][0] for i in infos])
+    k = k_rel + 1
+    np.testing.assert_allclose(auth[k + 10] - auth[k + 20], 10 * DT * 0.5, atol=1e-5)
+    np.testing.assert_allclose(qs[-1], full[-1], atol=1e-5)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_tracking_lost_holds_last_command_and_counts():
+    qn = mj_ik(np.array([0.15, -FACE_Y - 0.025, -0.11]), seed=q_grasp())
+    nan = np.full((2, 3), np.nan)
+    seq = [both(qn)] * 3 + [nan] * 4 + [both(qn)] * 3
+    valid = [True] * 3 + [True, False, False, True] + [False] + [True] * 2
+    qs, infos, s = closed_loop("NO_DOF", seq, valid=valid, contact=False)
+    assert np.all(np.isfinite(qs))
+    held = [bool(i["held"]) for i in infos]
+    assert held == [False] * 3 + [True] * 5 + [False] * 2
+    assert int(s.held_frames) == 5
+    for k in range(3, 8):
+        np.testing.assert_array_equal(qs[k], qs[2])
+    # NaN robot measurement or faces: never a NaN command
+    P = ar.default_agent_params()
+    st = ar.init_agent_state(jnp.zeros((2, 3)))
+    f = faces()
+    bad = ar.Obs(jnp.zeros((2, 3)), jnp.full((2, 3), jnp.nan), jnp.array(True),
+                 f._replace(center=f.center.at[0, 0].set(jnp.inf)), jnp.zeros(2), jnp.array(0.0),
+                 jnp.array(jnp.nan), jnp.array(0.0))
+    s2, q, info = stepper("NO_DOF_JIT")(P, st, bad)
+    assert np.all(np.isfinite(np.asarray(q))) and bool(info["held"])
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree.leaves(s2))
+
+
+# --------------------------------------------------------------------------- soft vs hard, grads
+
+
+def random_sequences(key, n_seq, T):
+    """Random observation sequences around the plank (user reaches, contacts, dropouts, lean)."""
+    qg = jnp.asarray(q_grasp(), jnp.float32)
+    k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+    start = qg + jax.random.uniform(k1, (n_seq, 1, 3), minval=-0.3, maxval=0.3)
+    drift = jnp.cumsum(jax.random.normal(k2, (n_seq, T, 1, 3)) * 0.03, axis=1)
+    q_user = start[:, None] + drift + jnp.zeros((1, 1, 2, 3))
+    q_user = q_user.at[:, :, 1].add(jax.random.normal(k3, (n_seq, T, 3)) * 0.02)
+    spread = (jnp.arange(T) > T - 12)[None, :, None] & (jax.random.uniform(k6, (n_seq, 1, 1)) < 0.5)
+    q_user = q_user.at[:, :, :, 1].add(jnp.where(spread, 1.2, 0.0))
+    q_robot = jnp.concatenate([q_user[:, :1], q_user[:, :-1]], axis=1)  # one tick behind
+    contact = (jax.random.uniform(k4, (n_seq, T, 2)) < 0.3).astype(jnp.float32)
+    valid = jax.random.uniform(k5, (n_seq, T)) > 0.05
+    lean = jax.random.uniform(k5, (n_seq, T), minval=-0.4, maxval=0.4)
+    f = faces()
+    fb = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_seq, T) + x.shape), f)
+    dt = jnp.full((n_seq, T), DT)
+    return ar.Obs(q_user, q_robot, valid, fb, contact, dt, lean, -lean)
+
+
+@functools.lru_cache(maxsize=None)
+def batched_rollout(technique, soft):
+    def run(P, obs_seq):
+        s0 = ar.init_agent_state(obs_seq.q_robot[0])
+        _, qs, info = ar.rollout(P, technique, s0, obs_seq, soft=soft)
+        return qs, info["base_cmd"]
+    return jax.jit(jax.vmap(run, in_axes=(None, 0)))
+
+
+@pytest.mark.parametrize("technique", [
+    "NO_DOF_JIT",
+    pytest.param("NO_DOF", marks=pytest.mark.slow), pytest.param("ONE_DOF", marks=pytest.mark.slow),
+    pytest.param("TWO_DOF", marks=pytest.mark.slow), pytest.param("FREE", marks=pytest.mark.slow)])
+def test_soft_kernel_tends_to_hard_kernel(technique):
+    """As T -> 0 the soft q_cmd equals the hard one on 1000 random observation sequences."""
+    obs = random_sequences(jax.random.PRNGKey(7), 1000, 24)
+    P = ar.default_agent_params()
+    q_hard, b_hard = batched_rollout(technique, False)(P, obs)
+    q_soft, b_soft = batched_rollout(technique, True)(ar.scale_temperatures(P, 1e-6), obs)
+    q_warm, _ = batched_rollout(technique, True)(P, obs)
+    assert np.all(np.isfinite(np.asarray(q_soft)))
+    err = np.abs(np.asarray(q_soft) - np.asarray(q_hard)).max(axis=(1, 2, 3))
+    # ties within 1e-6 of a threshold may flip a gate: allow at most 0.5 % of sequences
+    assert np.mean(err > 1e-4) <= 0.005, np.sort(err)[-10:]
+    np.testing.assert_allclose(np.asarray(b_soft), np.asarray(b_hard), atol=1e-5)
+    # at the default temperatures the soft kernel is a different (smooth) function
+    assert np.abs(np.asarray(q_warm) - np.asarray(q_hard)).max() > 1e-3
+    # the sequences exercise the agent (activation happens in a good share of them)
+    if technique != "FREE":
+        assert np.mean(err < 1e-4) > 0.99
+
+
+def test_soft_loss_gradients_finite_and_nonzero_for_every_param():
+    obs = random_sequences(jax.random.PRNGKey(11), 16, 24)
+    P = ar.default_agent_params()
+    run = batched_rollout("NO_DOF_JIT", True)
+
+    def loss(P):
+        qs, base = run(P, obs)
+        target = obs.q_user + 0.05
+        return jnp.mean((qs - target) ** 2) + jnp.mean(base ** 2)
+
+    g = jax.jit(jax.grad(loss))(P)
+    for name, val in g._asdict().items():
+        v = float(val)
+        assert np.isfinite(v), name
+        assert v != 0.0, name
+
+
+# --------------------------------------------------------------------------- jit / vmap
+
+
+def test_no_retrace_for_new_values_and_vmap_over_batches():
+    traces = []
+
+    @jax.jit
+    def step(P, s, o):
+        traces.append(1)
+        return ar.agent_step(P, "ONE_DOF", s, o)
+
+    P = ar.default_agent_params()
+    qn = jnp.asarray(q_grasp(), jnp.float32)
+    q = jnp.stack([qn, qn])
+    s = ar.init_agent_state(q)
+    o = ar.make_obs(q, q, faces())
+    s1, q1, _ = step(P, s, o)
+    s2, q2, _ = step(P._replace(radius_m=jnp.asarray(0.03)), s1,
+                     o._replace(q_user=o.q_user + 0.01, dt=jnp.asarray(0.02)))
+    assert len(traces) == 1
+    # vmap over params (radius) and obs with shared state: mixed in_axes
+    radii = jnp.array([0.0, 0.06])
+    Pb = jax.tree.map(lambda x: jnp.broadcast_to(x, (2,)), P)._replace(radius_m=radii)
+    ob = jax.tree.map(lambda x: jnp.stack([x, x]), o)
+    sb, qb, ib = jax.vmap(lambda P, o: ar.agent_step(P, "ONE_DOF", s, o), in_axes=(0, 0))(Pb, ob)
+    assert np.asarray(ib["active"]).tolist() == [[0.0, 0.0], [1.0, 1.0]]
+    _, q_single, _ = ar.agent_step(P, "ONE_DOF", s, o)
+    np.testing.assert_allclose(qb[1], q_single, atol=1e-6)
