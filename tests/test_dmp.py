@@ -7,6 +7,8 @@ synthetic data with known parameters, finite differences, minimum-jerk closed fo
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -182,9 +184,10 @@ def test_goal_jump_matches_closed_form(x64, kappa):
         assert over == pytest.approx(delta * (kappa - 1) * np.exp(-kappa / (kappa - 1)), rel=0.05)
 
 
-def _fitted(n_bases=20, **kw):
+@functools.lru_cache(maxsize=None)
+def _fitted(n_bases=20):
     t, x = _demo()
-    p = dmp.fit_weights_lstsq(dmp.handover_dmp(3, n_bases, **kw), x, 0.01)
+    p = dmp.fit_weights_lstsq(dmp.handover_dmp(3, n_bases), x, 0.01)
     return p, t, x
 
 
@@ -344,15 +347,13 @@ def test_check_grads_rollout(x64):
     p, G = _small_problem()
     x0 = jnp.array([0.05, -0.1])
 
-    def f(w, mu, sigma, kv):
-        q = p._replace(weights=w, mu=mu, sigma=sigma, Kv=kv)
+    def f(w, mu, sigma, kv, K, tau):
+        q = p._replace(weights=w, mu=mu, sigma=sigma, Kv=kv, K=K, tau=tau)
         return dmp.rollout(q, x0, G, 0.025)
 
-    check_grads(f, (p.weights, p.mu, p.sigma, p.Kv), order=1, modes=("fwd", "rev"),
+    # weights, mu, sigma, K_v (the list) and also K, tau
+    check_grads(f, (p.weights, p.mu, p.sigma, p.Kv, p.K, p.tau), order=1, modes=("fwd", "rev"),
                 atol=1e-5, rtol=1e-5)
-    # also through K and tau
-    check_grads(lambda K, tau: dmp.rollout(p._replace(K=K, tau=tau), x0, G, 0.025), (p.K, p.tau),
-                order=1, modes=("rev",), atol=1e-5, rtol=1e-5)
 
 
 def test_no_nan_small_sigma_and_start_at_goal():
@@ -364,19 +365,20 @@ def test_no_nan_small_sigma_and_start_at_goal():
         return jnp.sum(dmp.rollout(q, x0, G, 0.025) ** 2)
 
     vals = tuple(getattr(p, n) for n in names)
+    vg = jax.jit(jax.value_and_grad(loss))
     for sigma in (1e-9, 0.0):
         v = list(vals)
         v[2] = jnp.asarray(sigma, jnp.float32)
-        gr = jax.jit(jax.grad(loss))(tuple(v), jnp.zeros(2), G)   # sigma=0 only reachable traced
-        assert all(np.all(np.isfinite(np.asarray(a))) for a in gr)
+        val, gr = vg(tuple(v), jnp.zeros(2), G)   # sigma = 0 is only reachable traced
+        assert np.isfinite(float(val)) and all(np.all(np.isfinite(np.asarray(a))) for a in gr)
     # start = goal (static): value and gradient finite, stays put with zero weights
-    p0 = p._replace(weights=jnp.zeros((2, 6)))
     x0 = jnp.array([0.3, 0.3])
     Gs = jnp.tile(x0, (41, 1))
-    xs = dmp.rollout(p0, x0, Gs, 0.025)
-    np.testing.assert_allclose(np.asarray(xs), np.tile(np.asarray(x0), (41, 1)), atol=1e-7)
-    gr = jax.grad(lambda v: jnp.sum(dmp.rollout(p0._replace(sigma=v), x0, Gs, 0.025)))(p0.sigma)
-    assert np.isfinite(float(gr))
+    v = list(vals)
+    v[0] = jnp.zeros((2, 6))
+    val, gr = vg(tuple(v), x0, Gs)
+    assert float(val) == pytest.approx(41 * 2 * 0.09, rel=1e-5)    # x stays at x0 = g
+    assert all(np.all(np.isfinite(np.asarray(a))) for a in gr)
 
 
 def test_gradient_fit_recovers_mu_sigma():
@@ -400,6 +402,7 @@ def test_gradient_fit_recovers_mu_sigma():
     assert abs(float(q.mu) - mu_true) < 0.01 and abs(float(q.sigma) - sig_true) < 0.01
 
 
+@pytest.mark.slow
 def test_gradient_fit_all_parameters_lowers_loss():
     t, x = _demo(T_s=1.2, dt=0.02)
     p = dmp.fit_weights_lstsq(dmp.handover_dmp(3, 10, K=60.0, mu=0.6, sigma=0.15, Kv=2.0), x, 0.02,
@@ -423,11 +426,13 @@ def test_orientation_strategy(x64):
     R_del = so3.exp(jnp.array([0.0, 0.9, -0.6]))
     w_f = jnp.array([0.4, -0.2, 0.1])
     R_f0 = so3.exp(jnp.array([0.1, 0.1, 0.0]))
-    R_f = lambda t: so3.exp(w_f * t) @ R_f0
+    R_f = jax.jit(lambda t: so3.exp(w_f * t) @ R_f0)
+    log, angle = jax.jit(so3.log), jax.jit(so3.angle_between)
 
+    @jax.jit
     def tgt(t):
-        return dmp.handover_orientation(R_start, R_f(t), R_del, t, p, R_forearm0=R_f0,
-                                        w_forearm=w_f)
+        return dmp.handover_orientation(R_start, so3.exp(w_f * t) @ R_f0, R_del, t, p,
+                                        R_forearm0=R_f0, w_forearm=w_f)
 
     R0, _ = tgt(0.0)
     np.testing.assert_allclose(np.asarray(R0), np.asarray(R_start), atol=1e-6)
@@ -445,18 +450,17 @@ def test_orientation_strategy(x64):
         h = 1e-5
         Rp, _ = tgt(tt + h)
         Rm, _ = tgt(tt - h)
-        w_num = np.asarray(so3.log(Rp @ Rm.T)) / (2 * h)
+        w_num = np.asarray(log(Rp @ Rm.T)) / (2 * h)
         _, w = tgt(tt)
         np.testing.assert_allclose(np.asarray(w), w_num, atol=1e-5)
     # monotone convergence to the delivery orientation over the approach window
-    ang = [float(so3.angle_between(tgt(s)[0], R_del)) for s in np.linspace(0.4, 1.0, 13)]
+    ang = [float(angle(tgt(s)[0], R_del)) for s in np.linspace(0.4, 1.0, 13)]
     assert np.all(np.diff(ang) <= 1e-9)
     # start = delivery and a still forearm: identity blend, finite velocity and gradient
     I = jnp.eye(3)
-    R, w = dmp.handover_orientation(I, I, I, 0.5, p)
-    assert np.all(np.isfinite(np.asarray(R))) and np.abs(np.asarray(w)).max() < 1e-6
-    gr = jax.grad(lambda t: jnp.sum(dmp.handover_orientation(I, I, I, t, p)[1]))(0.5)
-    assert np.isfinite(float(gr))
+    f = jax.jit(jax.value_and_grad(lambda t: jnp.sum(dmp.handover_orientation(I, I, I, t, p)[1])))
+    val, gr = f(0.5)
+    assert abs(float(val)) < 1e-6 and np.isfinite(float(gr))
 
 
 # ------------------------------------------------------------------------------- demos

@@ -8,6 +8,9 @@ and synthetic handover partners.
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 
 from jaxtele._validate import check_positive
@@ -30,6 +33,13 @@ def min_jerk(x0, x1, T, t, derivative: int = 0):
     [0.5]
     """
     check_positive("T", T)
+    if derivative not in (0, 1, 2):
+        raise RangeError(f"derivative: must be 0, 1 or 2, got {derivative}")
+    return _min_jerk(x0, x1, T, t, derivative)
+
+
+@functools.partial(jax.jit, static_argnames=("derivative",))
+def _min_jerk(x0, x1, T, t, derivative):
     x0 = jnp.asarray(x0)
     x1 = jnp.asarray(x1, x0.dtype)
     t = jnp.asarray(t, x0.dtype)
@@ -38,10 +48,8 @@ def min_jerk(x0, x1, T, t, derivative: int = 0):
         b = 10 * u**3 - 15 * u**4 + 6 * u**5
     elif derivative == 1:
         b = (30 * u**2 - 60 * u**3 + 30 * u**4) / T
-    elif derivative == 2:
-        b = (60 * u - 180 * u**2 + 120 * u**3) / T**2
     else:
-        raise RangeError(f"derivative: must be 0, 1 or 2, got {derivative}")
+        b = (60 * u - 180 * u**2 + 120 * u**3) / T**2
     if t.ndim == 0:
         return x0 * (derivative == 0) + (x1 - x0) * b
     return x0[None, :] * (derivative == 0) + (x1 - x0)[None, :] * b[:, None]

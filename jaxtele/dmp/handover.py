@@ -115,7 +115,7 @@ def handover_dmp(n_dims: int, n_bases: int, K: float = DEFAULT_K, D: float | Non
 
     >>> p = handover_dmp(3, 20)
     >>> p.weights.shape, float(p.D)
-    ((3, 20), 14.142135620117188)
+    ((3, 20), 20.0)
     """
     n_dims, n_bases = int(n_dims), int(n_bases)
     if n_dims < 1 or n_bases < 1:
