@@ -200,23 +200,28 @@ class Bundle:
         args, kwargs = jax.tree_util.tree_unflatten(exp.in_tree, leaves)
         return tuple(args)
 
-    def compile(self) -> dict[str, Callable]:
-        """Compile every kernel once (``jax.jit(exported.call).lower(...).compile()``).
+    def compile(self, names=None) -> dict[str, Callable]:
+        """Compile kernels once (``jax.jit(exported.call).lower(...).compile()``).
 
-        The returned callables are XLA executables: calling them never traces or compiles.
+        Args:
+          names: kernel names (default: all). Already compiled kernels are reused.
+
+        Returns name -> XLA executable for ``names``; calling one never traces or compiles.
         """
-        for name, exp in self.exported.items():
+        names = tuple(self.exported) if names is None else tuple(names)
+        for name in names:
+            if name not in self.exported:
+                raise BundleError(f"bundle {str(self.path)!r} has no kernel {name!r}")
             if name not in self._compiled:
+                exp = self.exported[name]
                 self._compiled[name] = jax.jit(exp.call).lower(*self.example_args(name)).compile()
-        return dict(self._compiled)
+        return {n: self._compiled[n] for n in names}
 
     def kernel(self, name: str) -> Callable:
         """The compiled kernel ``name`` (compiling all kernels on first use)."""
         if name not in self.exported:
             raise BundleError(f"bundle {str(self.path)!r} has no kernel {name!r}")
-        if name not in self._compiled:
-            self.compile()
-        return self._compiled[name]
+        return self.compile([name])[name]
 
 
 def _err(path: Path, msg: str):

@@ -60,6 +60,9 @@ UNITS: dict[str, str] = {
     "avateering.sensor_rate_hz": "Hz",
     "avateering.servo_rate_hz": "Hz",
     "avateering.q_rest_rad": "rad",
+    "avateering.scene.plank_center_m": "m",
+    "avateering.scene.plank_yaw_rad": "rad",
+    "avateering.scene.plank_size_m": "m",
     "handover.control_rate_hz": "Hz",
     "handover.dmp.n_bases": "1",
     "handover.dmp.K": "1/s^2",
@@ -87,9 +90,11 @@ UNITS: dict[str, str] = {
     "watchdog.workspace_radius_m": "m",
 }
 
-# Units of agent parameters by name fragment (the arbitration module owns the names).
-_AGENT_UNIT_HINTS = (("_deg", "deg"), ("_rad", "rad"), ("radius", "m"), ("_m_s", "m/s"),
-                     ("speed", "m/s"), ("_m", "m"), ("_s", "s"), ("temp", "1"))
+# Units of agent parameters from their name suffix (jaxtele.arbitration puts units in the names:
+# ``field_growth_1_s`` is 1/s, ``turn_max_rad_s`` rad/s, ``walk_gain_m_s_rad`` m/s/rad, ...).
+_AGENT_UNIT_SUFFIXES = (("_m_s_rad", "m/s/rad"), ("_rad_s", "rad/s"), ("_m_s", "m/s"),
+                        ("_1_s", "1/s"), ("_deg", "deg"), ("_rad", "rad"), ("_hz", "Hz"),
+                        ("_m", "m"), ("_s", "s"))
 
 _N_LWR = 7
 #: LWR4+ velocity limits (rad/s): 110/110/128/128/204/184/184 deg/s (DESIGN.md).
@@ -118,20 +123,25 @@ def _agent_unit(name: str) -> str:
             return str(AGENT_PARAM_UNITS[name])
     except ImportError:
         pass
-    for frag, unit in _AGENT_UNIT_HINTS:
-        if name.endswith(frag) or frag.strip("_") == name:
+    for suffix, unit in _AGENT_UNIT_SUFFIXES:
+        if name.endswith(suffix):
             return unit
     return "1"
 
 
 def _dmp_defaults() -> dict[str, Any]:
+    """jaxtele.dmp's defaults (K=100, D=2 sqrt K, alpha=4, tau=1 s, mu=0.5, sigma=0.1 nominal s,
+    Kv = tau sqrt K) with a gentle lift-then-reach shape in the weights."""
     n_bases = 20
-    # default weights: a gentle lift-then-reach shape (x0-relative offsets in m), z-bump mid-way
+    from jaxtele.dmp import handover as h
+
+    K, tau = h.DEFAULT_K, h.DEFAULT_TAU
     c = np.linspace(0.0, 1.0, n_bases)
     w = np.zeros((n_bases, 3))
     w[:, 2] = 0.05 * np.sin(np.pi * c)
-    return {"n_bases": n_bases, "K": 100.0, "D": 20.0, "alpha": 4.0, "tau": 1.5, "mu": 0.6,
-            "sigma": 0.15, "Kv": 0.0, "shape_gain": 1.0, "weights": w.round(6).tolist()}
+    return {"n_bases": n_bases, "K": K, "D": round(2.0 * math.sqrt(K), 9), "alpha": h.DEFAULT_ALPHA,
+            "tau": tau, "mu": h.DEFAULT_MU, "sigma": h.DEFAULT_SIGMA,
+            "Kv": round(tau * math.sqrt(K), 9), "shape_gain": 1.0, "weights": w.round(6).tolist()}
 
 
 def default_config() -> dict[str, Any]:
@@ -150,6 +160,10 @@ def default_config() -> dict[str, Any]:
             "sensor_rate_hz": 30.0,
             "servo_rate_hz": 125.0,
             "q_rest_rad": [[0.0, 0.15, 0.3], [0.0, 0.15, 0.3]],
+            # the plank of the study on its crate (sim/scenes.py PlankLayout: centre
+            # (0.16, 0, -0.11) m in the torso frame, 16 x 11.6 x 2.4 cm)
+            "scene": {"plank_center_m": [0.16, 0.0, -0.11], "plank_yaw_rad": 0.0,
+                      "plank_size_m": [0.16, 0.116, 0.024]},
             "agent_params": _agent_defaults(),
         },
         "handover": {
@@ -282,7 +296,7 @@ def validate_config(cfg: Any) -> dict[str, Any]:
     # --- avateering
     av = _section(cfg, "avateering")
     _check_keys(av, "avateering", {"technique", "sensor_rate_hz", "servo_rate_hz", "q_rest_rad",
-                                   "agent_params"})
+                                   "scene", "agent_params"})
     tech = _unwrap("avateering.technique", av.get("technique", "FREE"), "1")
     if tech not in TECHNIQUES:
         _fail("avateering.technique", f"unknown technique {tech!r}; known: {list(TECHNIQUES)}")
@@ -293,6 +307,18 @@ def validate_config(cfg: Any) -> dict[str, Any]:
         _fail("avateering.servo_rate_hz", "must be >= sensor_rate_hz (interpolation up-samples)")
     a_out["q_rest_rad"] = _num("avateering.q_rest_rad", av.get("q_rest_rad", d["avateering"]["q_rest_rad"]),
                                "rad", shape=(2, 3))
+    sc = av.get("scene", {})
+    if not isinstance(sc, dict):
+        _fail("avateering.scene", "expected an object")
+    sd = d["avateering"]["scene"]
+    _check_keys(sc, "avateering.scene", set(sd))
+    a_out["scene"] = {
+        "plank_center_m": _num("avateering.scene.plank_center_m", sc.get("plank_center_m", sd["plank_center_m"]),
+                               "m", shape=(3,)),
+        "plank_yaw_rad": _num("avateering.scene.plank_yaw_rad", sc.get("plank_yaw_rad", sd["plank_yaw_rad"]), "rad"),
+        "plank_size_m": _num("avateering.scene.plank_size_m", sc.get("plank_size_m", sd["plank_size_m"]),
+                             "m", lo=0.0, strict_lo=True, shape=(3,)),
+    }
     ap_def = d["avateering"]["agent_params"]
     ap = av.get("agent_params", {})
     if not isinstance(ap, dict):

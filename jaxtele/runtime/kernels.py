@@ -40,24 +40,39 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxtele.kinematics import fk, fk_jacobian, link_frames, load_chain, so3
-
 # ----------------------------------------------------------------------------- sibling modules
+from jaxtele.dmp.handover import DMPState, handover_dmp
+from jaxtele.dmp.handover import step as dmp_step
+from jaxtele.dmp.orientation import handover_orientation
+from jaxtele.ik.prioritized import handover_joint_velocity
+from jaxtele.kinematics import fk, link_frames, load_chain, so3
 from jaxtele.runtime._nite import NITE_JOINTS
 
 try:  # pragma: no cover - depends on which modules have landed
+    from jaxtele.retarget import body_pose as _body_pose
     from jaxtele.retarget import retarget as _retarget_impl
 except ImportError:
     _retarget_impl = None
+try:  # pragma: no cover
+    from jaxtele.arbitration import AgentParams as _AgentParams
+    from jaxtele.arbitration import Obs as _Obs
+    from jaxtele.arbitration import agent_step as _agent_step
+    from jaxtele.arbitration import default_agent_params as _default_agent_params
+    from jaxtele.arbitration import init_agent_state as _init_agent_state
+    from jaxtele.arbitration import plank_faces as _plank_faces
+except ImportError:
+    _agent_step = None
+
+_REAL_AGENT = _retarget_impl is not None and _agent_step is not None
 
 
 def implementation_report() -> dict[str, str]:
-    """Which implementation each stage of the ticks uses: ``"<module>"`` or ``"fallback"``."""
-    return {"retarget": "jaxtele.retarget" if _retarget_impl is not None else "fallback",
-            "agent": "fallback (FREE blend)",
-            "dmp": "fallback (seed 2 eq. 7, semi-implicit Euler)",
-            "ik": "fallback (DLS pseudo-inverse, eqs. 11-14)",
-            "orientation": "fallback (forearm-follow then slerp)"}
+    """Which implementation each stage of the ticks uses (recorded in every bundle)."""
+    return {"retarget": "jaxtele.retarget.retarget" if _REAL_AGENT else "fallback",
+            "agent": "jaxtele.arbitration.agent_step" if _REAL_AGENT else "fallback (FREE blend)",
+            "dmp": "jaxtele.dmp.step (eq. 7, RK4)",
+            "orientation": "jaxtele.dmp.handover_orientation",
+            "ik": "jaxtele.ik.handover_joint_velocity (eqs. 8-14)"}
 
 
 # ----------------------------------------------------------------------------- params
@@ -67,35 +82,25 @@ class AvateeringParams(NamedTuple):
     q_lower: jax.Array  # shape=(2, 3), rad
     q_upper: jax.Array  # shape=(2, 3), rad
     dq_max: jax.Array  # shape=(2, 3), rad per sensor frame (velocity limit / sensor rate)
-    min_confidence: jax.Array  # shape=(), confidence below which a joint is not trusted
-    blend: jax.Array  # shape=(), fallback agent authority toward the rest pose (0 = FREE)
+    dt: jax.Array  # shape=(), s, sensor period
     q_rest: jax.Array  # shape=(2, 3), rad
+    agent: Any  # jaxtele.arbitration.AgentParams (or None with the fallback)
+    faces: Any  # jaxtele.arbitration.Faces of the plank (or None)
+    technique: str  # static
 
 
 class HandoverParams(NamedTuple):
     """Baked parameters of the handover tick (seed 2 eqs. (4)-(14))."""
 
     dt: jax.Array  # shape=(), s, control period
-    K: jax.Array  # shape=(), goal attractor stiffness
-    D: jax.Array  # shape=(), damping
-    alpha: jax.Array  # shape=(), canonical-system decay
-    tau: jax.Array  # shape=(), s, time scale
-    mu: jax.Array  # shape=(), s, gate centre, eq. (6)
-    sigma: jax.Array  # shape=(), s, gate width, eq. (6)
-    Kv: jax.Array  # shape=(), goal-velocity feedback gain, eq. (7)
-    shape_gain: jax.Array  # shape=()
-    weights: jax.Array  # shape=(n_bases, 3), m
-    centers: jax.Array  # shape=(n_bases,), basis centres in phase s
-    widths: jax.Array  # shape=(n_bases,), basis widths h_i
+    dmp: Any  # jaxtele.dmp.DMPParams, 3-D
     K_pos: jax.Array  # shape=(), 1/s, eq. (8)
     K_rot: jax.Array  # shape=(), 1/s, eq. (9)
     goal_offset: jax.Array  # shape=(3,), m
     R_delivery: jax.Array  # shape=(3, 3)
-    orient_start: jax.Array  # shape=()
     vel_limit: jax.Array  # shape=(7,), rad/s
     lower: jax.Array  # shape=(7,), rad
     upper: jax.Array  # shape=(7,), rad
-    damping: jax.Array  # shape=(), DLS damping of the pseudo-inverses
 
 
 def _f32(x):
@@ -109,11 +114,20 @@ def avateering_params(cfg: dict) -> AvateeringParams:
     lo = np.stack([np.asarray(r.lower), np.asarray(l.lower)])
     hi = np.stack([np.asarray(r.upper), np.asarray(l.upper)])
     vl = np.stack([np.asarray(r.vel_limit), np.asarray(l.vel_limit)])
-    ap = av["agent_params"]
+    agent = faces = None
+    if _REAL_AGENT:
+        base = _default_agent_params(jnp.float32)._asdict()
+        vals = {k: jnp.asarray(np.asarray(av["agent_params"].get(k, v), np.float32).reshape(np.shape(v)))
+                for k, v in base.items()}
+        agent = _AgentParams(**vals)
+        sc = av["scene"]
+        faces = _plank_faces(_f32(sc["plank_center_m"]), _f32(sc["plank_yaw_rad"]),
+                             _f32(sc["plank_size_m"]))
+        faces = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), faces)
     return AvateeringParams(
         q_lower=_f32(lo), q_upper=_f32(hi), dq_max=_f32(vl / av["sensor_rate_hz"]),
-        min_confidence=_f32(float(ap.get("min_confidence", 0.5))),
-        blend=_f32(float(ap.get("blend", 0.0))), q_rest=_f32(av["q_rest_rad"]))
+        dt=_f32(1.0 / av["sensor_rate_hz"]), q_rest=_f32(av["q_rest_rad"]), agent=agent,
+        faces=faces, technique=av["technique"])
 
 
 def handover_params(cfg: dict) -> HandoverParams:
@@ -121,22 +135,18 @@ def handover_params(cfg: dict) -> HandoverParams:
     ho = cfg["handover"]
     dm = ho["dmp"]
     n = int(dm["n_bases"])
-    # basis centres equally spaced in time, mapped to phase s = exp(-alpha t / tau) (t in [0, tau])
-    c = np.exp(-dm["alpha"] * np.linspace(0.0, 1.0, n))
-    dc = np.abs(np.diff(c, append=c[-1] * 0.5))
-    h = 1.0 / np.maximum(dc, 1e-6) ** 2
+    w = np.asarray(dm["weights"], np.float32).reshape(n, 3).T
+    p = handover_dmp(3, n, K=dm["K"], D=dm["D"], alpha=dm["alpha"], tau=dm["tau"], mu=dm["mu"],
+                     sigma=dm["sigma"], Kv=dm["Kv"], shape_gain=dm["shape_gain"], weights=w,
+                     dtype=jnp.float32)
     ch = load_chain("lwr4")
     qw = np.asarray(ho["delivery_quat_wxyz"], float)
     R_del = np.asarray(so3.from_quat(jnp.asarray(qw / np.linalg.norm(qw))))
     return HandoverParams(
-        dt=_f32(1.0 / ho["control_rate_hz"]), K=_f32(dm["K"]), D=_f32(dm["D"]),
-        alpha=_f32(dm["alpha"]), tau=_f32(dm["tau"]), mu=_f32(dm["mu"]), sigma=_f32(dm["sigma"]),
-        Kv=_f32(dm["Kv"]), shape_gain=_f32(dm["shape_gain"]), weights=_f32(dm["weights"]),
-        centers=_f32(c), widths=_f32(h), K_pos=_f32(ho["K_pos"]), K_rot=_f32(ho["K_rot"]),
+        dt=_f32(1.0 / ho["control_rate_hz"]), dmp=p, K_pos=_f32(ho["K_pos"]), K_rot=_f32(ho["K_rot"]),
         goal_offset=_f32(ho["goal_offset_m"]), R_delivery=_f32(R_del),
-        orient_start=_f32(ho["orient_start"]),
         vel_limit=_f32(np.minimum(ho["limits"]["vel_rad_s"], np.asarray(ch.vel_limit))),
-        lower=_f32(ch.lower), upper=_f32(ch.upper), damping=_f32(1e-3))
+        lower=_f32(ch.lower), upper=_f32(ch.upper))
 
 
 # ----------------------------------------------------------------------------- avateering
@@ -180,45 +190,62 @@ def _fallback_retarget(skeleton, confidence, min_conf):
     return jnp.where(valid, q, 0.0), valid
 
 
-def avateering_init(params: AvateeringParams, q_robot) -> dict[str, jax.Array]:
+def avateering_init(params: AvateeringParams, q_robot) -> dict:
     """Initial avateering state at the robot's current arm angles ``q_robot`` (2,3)."""
     q = jnp.clip(jnp.asarray(q_robot, jnp.float32), params.q_lower, params.q_upper)
-    return {"q": q, "count": jnp.zeros((), jnp.int32)}
+    st = {"q": q, "count": jnp.zeros((), jnp.int32)}
+    if _REAL_AGENT:
+        st["agent"] = dict(_init_agent_state(q)._asdict())
+    return st
 
 
 def avateering_tick(params: AvateeringParams, state: dict, frame: dict):
-    """One sensor frame of assisted avateering (seed 1): retarget -> agent -> limits.
+    """One sensor frame of assisted avateering (seed 1): retarget -> agent (+ IK) -> limits.
 
     Args:
-      params: :class:`AvateeringParams`.
-      state: ``{"q": (2,3) last command, "count": () int32}``.
+      params: :class:`AvateeringParams` (static technique).
+      state: ``{"q": (2,3) last command, "count": () int32, "agent": AgentState fields}``.
       frame: ``{"skeleton": (15,3) mm, "confidence": (15,)}``.
 
-    Returns ``(state, {"q": (2,3)}, {"valid": (), "authority": (2,)})``. An invalid frame (low
-    confidence, NaN) holds the last command. The command moves at most ``dq_max`` per frame
-    (the servo velocity limit) and stays inside the joint limits.
+    Returns ``(state, {"q": (2,3)}, info)`` with ``info = {"valid": (), "authority": (2,),
+    "active": (2,), "locked": ()}``. The user's angles come from ``jaxtele.retarget.retarget``
+    (and ``body_pose`` for the walking/turning gestures); the agent of the configured technique
+    (``jaxtele.arbitration.agent_step``, hard gates) arbitrates them against the plank scene of
+    the config, with the robot's angles taken as the last command (position servos). An invalid
+    frame holds the last command. The output moves at most ``dq_max`` per frame (servo velocity
+    limit) and stays inside the joint limits.
     """
     sk = jnp.asarray(frame["skeleton"], jnp.float32)
     conf = jnp.asarray(frame["confidence"], jnp.float32)
-    if _retarget_impl is not None:  # pragma: no cover - when jaxtele.retarget is built
-        q_user, valid = _retarget_impl(jnp.where(jnp.isfinite(sk), sk, 0.0),
-                                       jnp.where(jnp.isfinite(conf), conf, 0.0))
-        valid = valid & jnp.all(jnp.isfinite(sk)) & jnp.all(jnp.isfinite(q_user))
-        q_user = jnp.where(valid, q_user, 0.0)
-    else:
-        q_user, valid = _fallback_retarget(jnp.where(jnp.isfinite(sk), sk, 0.0),
-                                           jnp.where(jnp.isfinite(conf), conf, 0.0),
-                                           params.min_confidence)
-        valid = valid & jnp.all(jnp.isfinite(sk))
-    a = jnp.clip(params.blend, 0.0, 1.0)
-    q_target = (1.0 - a) * q_user + a * params.q_rest  # policy blending (1-a) q_user + a q_agent
+    finite = jnp.all(jnp.isfinite(sk)) & jnp.all(jnp.isfinite(conf))
+    sk0 = jnp.where(jnp.isfinite(sk), sk, 0.0)
+    conf0 = jnp.where(jnp.isfinite(conf), conf, 0.0)
     q_prev = state["q"]
-    q_new = q_prev + jnp.clip(q_target - q_prev, -params.dq_max, params.dq_max)
+    new_state = {"count": state["count"] + 1}
+    if _REAL_AGENT:
+        q_user, valid = _retarget_impl(sk0, conf0)
+        lean, yaw, _ = _body_pose(sk0, conf0)
+        valid = valid & finite
+        obs = _Obs(q_user=q_user.astype(jnp.float32), q_robot=q_prev, valid=valid,
+                   faces=params.faces, contact=jnp.zeros((2,), jnp.float32), dt=params.dt,
+                   lean_rad=lean.astype(jnp.float32), yaw_rad=yaw.astype(jnp.float32))
+        ast = type(_init_agent_state(q_prev))(**state["agent"])
+        ast, q_cmd, info = _agent_step(params.agent, params.technique, ast, obs, soft=False)
+        new_state["agent"] = dict(ast._asdict())
+        authority = info["authority"].astype(jnp.float32)
+        active = info["active"].astype(jnp.float32)
+        locked = info["locked"].astype(jnp.float32)
+    else:
+        q_cmd, valid = _fallback_retarget(sk0, conf0, jnp.float32(0.5))
+        valid = valid & finite
+        authority = active = jnp.zeros((2,), jnp.float32)
+        locked = jnp.zeros((), jnp.float32)
+    q_new = q_prev + jnp.clip(q_cmd - q_prev, -params.dq_max, params.dq_max)
     q_new = jnp.clip(q_new, params.q_lower, params.q_upper)
-    q_new = jnp.where(valid, q_new, q_prev)
-    new_state = {"q": q_new, "count": state["count"] + 1}
-    info = {"valid": valid.astype(jnp.float32),
-            "authority": jnp.where(valid, a, 0.0) * jnp.ones((2,), jnp.float32)}
+    q_new = jnp.where(valid & jnp.all(jnp.isfinite(q_new)), q_new, q_prev)
+    new_state["q"] = q_new
+    info = {"valid": valid.astype(jnp.float32), "authority": authority, "active": active,
+            "locked": locked}
     return new_state, {"q": q_new}, info
 
 
@@ -227,22 +254,7 @@ _LWR = load_chain("lwr4").astype(jnp.float32)
 _FOREARM = 4  # frame of joint 5 (index 4): the end-effector "moves solidarily" with it early on
 
 
-def _dls_pinv(J, lam):
-    """Damped pseudo-inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (NaN-free at singular J)."""
-    m = J.shape[0]
-    return J.T @ jnp.linalg.solve(J @ J.T + (lam * lam) * jnp.eye(m, dtype=J.dtype), jnp.eye(m, dtype=J.dtype))
-
-
-def _prioritized(J_lin, J_rot, v_des, w_des, lam):
-    """Seed 2 eqs. (11)-(14): position first, orientation in the position null space."""
-    Jl_p = _dls_pinv(J_lin, lam)
-    qd_lin = Jl_p @ v_des  # (11)
-    P = jnp.eye(J_lin.shape[1], dtype=J_lin.dtype) - Jl_p @ J_lin  # (13)
-    qd_rot = _dls_pinv(J_rot @ P, lam) @ (w_des - J_rot @ qd_lin)  # (12)
-    return qd_lin + qd_rot  # (14)
-
-
-def handover_init(params: HandoverParams, q_robot) -> dict[str, jax.Array]:
+def handover_init(params: HandoverParams, q_robot) -> dict:
     """Initial handover state at joint positions ``q_robot`` (7,): DMP at rest at the ee."""
     q = jnp.clip(jnp.asarray(q_robot, jnp.float32), params.lower, params.upper)
     x0, R0 = fk(_LWR, q)
@@ -250,23 +262,31 @@ def handover_init(params: HandoverParams, q_robot) -> dict[str, jax.Array]:
     z3 = jnp.zeros(3, jnp.float32)
     return {"q": q, "x": x0, "v": z3, "s": jnp.ones((), jnp.float32), "t": jnp.zeros((), jnp.float32),
             "x0": x0, "goal": x0, "goal_vel": z3, "t_meas": jnp.full((), -1.0, jnp.float32),
-            "R_rel": Rs[_FOREARM].T @ R0}
+            "R_start": R0, "R_forearm0": Rs[_FOREARM]}
 
 
 def handover_tick(params: HandoverParams, state: dict, frame: dict):
     """One 100 Hz control cycle of the robot-to-human handover (seed 2 §II-B, §III-D).
 
-    Goal update: ``g = target + goal_offset``; on a fresh measurement ``ġ`` is the finite
-    difference since the last one, low-passed (0.5). DMP eq. (7) with gate eq. (6)::
+    1. Perception goal update: ``g = target + goal_offset``; on a fresh measurement ``ġ`` is the
+       finite difference since the previous one, low-passed (factor 0.5); otherwise g, ġ hold.
+    2. DMP eq. (7) with the gate eq. (6), one RK4 step (:func:`jaxtele.dmp.step`)::
 
-        w_g = ½ [1 + erf((t - μ) / (σ √2))]
-        τ v̇ = (1 - w_g) K (f_w(s) + x0 - x) + w_g [K (g - x) + K_v ġ] - D v,   τ ẋ = v,   τ ṡ = -α s
+           τ v̇ = (1 - w_g)(f_w(s) + x0 - x) + w_g [K (g - x) + K_v ġ] - D v,  τ ẋ = v,  τ ṡ = -α s
 
-    Orientation target: the ee frame rigidly attached to the forearm (joint-5 frame) until
-    ``w_g`` passes ``orient_start``, then a smoothstep slerp to ``R_delivery``. Set-points
-    eqs. (8)-(9): ``v_des = ẋ_dmp + K_pos (x_dmp - x_rob)``, ``ω_des = K_rot diff(R_tgt, R_rob)``,
-    resolved by eqs. (11)-(14); ``q̇`` is scaled into the velocity limits and integrated; ``q``
-    is clamped to the joint limits.
+    3. Orientation (§III-D, :func:`jaxtele.dmp.handover_orientation`): rigid with the forearm
+       (joint-5 frame) early, Bezier/slerp to ``R_delivery`` in the final approach.
+    4. Drift-corrected set-points eqs. (8)-(9) and prioritised IK eqs. (10)-(14)
+       (:func:`jaxtele.ik.handover_joint_velocity`) at the commanded joint position ``q``.
+    5. ``q̇`` scaled uniformly into the velocity limits, integrated over ``dt``, ``q`` clamped to
+       the joint limits.
+
+    Args:
+      state: dict from :func:`handover_init` (``q`` is overwritten by the runtime with the
+        position actually commanded after jerk limiting).
+      frame: ``{"target": (3,) m, "fresh": ()}``.
+
+    Returns ``(state, {"q": (7,), "qdot": (7,)}, {"x_dmp", "w_g", "err_pos", "err_rot"})``.
     """
     p = params
     dt = p.dt
@@ -281,39 +301,27 @@ def handover_tick(params: HandoverParams, state: dict, frame: dict):
     goal = jnp.where(fresh, g_meas, state["goal"])
     t_meas = jnp.where(fresh, t, state["t_meas"])
 
-    # DMP eq. (7)
-    s, x, v = state["s"], state["x"], state["v"]
-    w_g = 0.5 * (1.0 + jax.scipy.special.erf((t - p.mu) / (p.sigma * math.sqrt(2.0))))
-    psi = jnp.exp(-p.widths * (s - p.centers) ** 2)
-    f_w = p.shape_gain * (psi @ p.weights) / jnp.maximum(jnp.sum(psi), 1e-9)
-    acc = ((1.0 - w_g) * p.K * (f_w + state["x0"] - x) + w_g * (p.K * (goal - x) + p.Kv * goal_vel)
-           - p.D * v) / p.tau
-    v_new = v + dt * acc
-    x_new = x + dt * v_new / p.tau
-    s_new = s - dt * p.alpha * s / p.tau
-    xdot = v_new / p.tau
+    ds = DMPState(x=state["x"], v=state["v"], s=state["s"], t=t, x0=state["x0"])
+    ds = dmp_step(p.dmp, ds, goal, goal_vel, dt)
+    w_g = 0.5 * (1.0 + jax.scipy.special.erf((ds.t / p.dmp.tau - p.dmp.mu)
+                                            / (jnp.maximum(p.dmp.sigma, 1e-6) * math.sqrt(2.0))))
+    x_dmp, v_dmp = ds.x, ds.v / p.dmp.tau
 
-    # orientation strategy
     q = state["q"]
-    x_rob, R_rob, J = fk_jacobian(_LWR, q)
     _, Rs = link_frames(_LWR, q)
-    R_follow = Rs[_FOREARM] @ state["R_rel"]
-    u = jnp.clip((w_g - p.orient_start) / jnp.maximum(1.0 - p.orient_start, 1e-6), 0.0, 1.0)
-    u = u * u * (3.0 - 2.0 * u)
-    R_tgt = so3.slerp(R_follow, p.R_delivery, u)
-
-    # eqs. (8)-(14)
-    v_des = xdot + p.K_pos * (x_new - x_rob)
-    w_des = p.K_rot * so3.diff(R_tgt, R_rob)
-    qdot = _prioritized(J[:3], J[3:], v_des, w_des, p.damping)
+    R_tgt, w_tgt = handover_orientation(state["R_start"], Rs[_FOREARM], p.R_delivery, ds.t, p.dmp,
+                                        R_forearm0=state["R_forearm0"])
+    qdot = handover_joint_velocity(_LWR, q, x_dmp, v_dmp, R_tgt, w_tgt, p.K_pos, p.K_rot)
     qdot = jnp.where(jnp.all(jnp.isfinite(qdot)), qdot, 0.0)
     scale = jnp.maximum(1.0, jnp.max(jnp.abs(qdot) / p.vel_limit))
     qdot = qdot / scale
     q_new = jnp.clip(q + dt * qdot, p.lower, p.upper)
     qdot = (q_new - q) / dt
-    new_state = {"q": q_new, "x": x_new, "v": v_new, "s": s_new, "t": t + dt, "x0": state["x0"],
-                 "goal": goal, "goal_vel": goal_vel, "t_meas": t_meas, "R_rel": state["R_rel"]}
-    info = {"x_dmp": x_new, "w_g": w_g, "err_pos": jnp.linalg.norm(x_new - x_rob),
+    x_rob, R_rob = fk(_LWR, q)
+    new_state = {"q": q_new, "x": ds.x, "v": ds.v, "s": ds.s, "t": ds.t, "x0": ds.x0,
+                 "goal": goal, "goal_vel": goal_vel, "t_meas": t_meas, "R_start": state["R_start"],
+                 "R_forearm0": state["R_forearm0"]}
+    info = {"x_dmp": x_dmp, "w_g": w_g, "err_pos": jnp.linalg.norm(x_dmp - x_rob),
             "err_rot": so3.angle_between(R_tgt, R_rob)}
     return new_state, {"q": q_new, "qdot": qdot}, info
 
@@ -332,19 +340,21 @@ def _np(tree):
 
 
 def kernel_defs(cfg: dict) -> dict[str, KernelDef]:
-    """The four real-time kernels of a validated config, params baked in."""
+    """The four real-time kernels of a validated config, params baked in (closures)."""
     ap, hp = avateering_params(cfg), handover_params(cfg)
     q_av = np.asarray(cfg["avateering"]["q_rest_rad"], np.float32)
     q_ho = np.asarray(cfg["handover"]["q_rest_rad"], np.float32)
-    s_av = _np(jax.jit(avateering_init)(ap, q_av))
-    s_ho = _np(jax.jit(handover_init)(hp, q_ho))
+    av_init = lambda q: avateering_init(ap, q)
+    ho_init = lambda q: handover_init(hp, q)
+    s_av = _np(jax.jit(av_init)(q_av))
+    s_ho = _np(jax.jit(ho_init)(q_ho))
     f_av = {"skeleton": np.zeros((15, 3), np.float32), "confidence": np.ones((15,), np.float32)}
     f_ho = {"target": np.zeros((3,), np.float32), "fresh": np.zeros((), np.float32)}
     return {
-        "avateering_init": KernelDef(lambda q: avateering_init(ap, q), (q_av,), ("q_robot",)),
+        "avateering_init": KernelDef(av_init, (q_av,), ("q_robot",)),
         "avateering_tick": KernelDef(lambda s, f: avateering_tick(ap, s, f), (s_av, f_av),
                                      ("state", "frame")),
-        "handover_init": KernelDef(lambda q: handover_init(hp, q), (q_ho,), ("q_robot",)),
+        "handover_init": KernelDef(ho_init, (q_ho,), ("q_robot",)),
         "handover_tick": KernelDef(lambda s, f: handover_tick(hp, s, f), (s_ho, f_ho),
                                    ("state", "frame")),
     }

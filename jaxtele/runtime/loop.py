@@ -324,12 +324,12 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
         signal.signal(signal.SIGTERM, _term)
     except ValueError:  # not in the main thread
         prev_int = None
+    source.start(0.0)
     gc.collect()
     gc.disable()
     _CompileWatch.start()
     clock = time.perf_counter
     t_start = clock()
-    source.start(0.0)
     end_reason = "duration"
     try:
         while True:
@@ -476,10 +476,14 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
     Everything that can fail (bundle, source, ports, files) is checked before the first tick, so
     a failed start leaves no files behind.
     """
+    import jax
+
     from jaxtele.export.bundle import Bundle, load_bundle
     from jaxtele.runtime.sinks import LogSink, MujocoSink, UdpSink
     from jaxtele.runtime.sources import bind_udp, open_source
 
+    # execute kernels on the calling thread: no hand-off to XLA's dispatch thread per tick
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
     b = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
     cfg = b.config
     if mode == "auto":
@@ -500,7 +504,7 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
     for t, e in events:
         if e not in EVENTS:
             raise ConfigError(f"--event {t}:{e}: unknown event (known: {', '.join(EVENTS)})")
-    kernels = b.compile()
+    kernels = b.compile([f"{mode}_init", f"{mode}_tick"])
     controller = make_controller(mode, kernels, cfg, rate_hz=rate_hz, auto_contact=auto_contact,
                                  initial_state=initial_state)
     kind = controller.kind
@@ -554,6 +558,8 @@ def _warm(kernels, b):
         import jax
 
         jax.block_until_ready(out)
+        out = fn(*b.example_args(name))
+        jax.block_until_ready(out)
 
 
 # ----------------------------------------------------------------------------- replay of a log
@@ -582,7 +588,7 @@ def replay_log(log_path, bundle=None) -> dict:
     if b.manifest["content_hash"] != h["content_hash"]:
         raise BundleError(f"log {str(p)!r} was written with bundle {h['content_hash']}, "
                           f"not {b.manifest['content_hash']}")
-    ctl = make_controller(h["mode"], b.compile(), b.config, rate_hz=h["rate_hz"],
+    ctl = make_controller(h["mode"], b.compile([f"{h['mode']}_init", f"{h['mode']}_tick"]), b.config, rate_hz=h["rate_hz"],
                           auto_contact=h.get("auto_contact", True),
                           initial_state=h.get("initial_state", "IDLE_WITH_OBJECT"))
     n, bad, maxd = 0, 0, 0.0

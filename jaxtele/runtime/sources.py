@@ -333,17 +333,28 @@ def _min_jerk(u):
     return u ** 3 * (10 - 15 * u + 6 * u * u)
 
 
+_PS_JIT = None
+
+
 def pose_skeleton(q_right, q_left, *, upper_mm=300.0, fore_mm=280.0):
     """A NiTE skeleton (15,3) mm whose arms have Darwin angles ``q_right``/``q_left`` (3,).
 
-    Inverse of the fallback retargeting (user frame x forward, y left, z up, torso at
-    (0, 0, 1000) mm). Uses ``jaxtele.retarget.pose_skeleton`` when that module is built.
+    Uses ``jaxtele.retarget.pose_skeleton`` (sensor frame, compiled once) when that module is
+    built; otherwise the inverse of the fallback retargeting (user frame x forward, y left, z up,
+    torso at (0, 0, 1000) mm).
     """
+    global _PS_JIT
     try:  # pragma: no cover - when jaxtele.retarget is built
         from jaxtele.retarget import pose_skeleton as _ps
-        return np.asarray(_ps(np.asarray(q_right, np.float32), np.asarray(q_left, np.float32)), np.float32)
     except ImportError:
-        pass
+        _ps = None
+    if _ps is not None:
+        if _PS_JIT is None:
+            import jax
+
+            _PS_JIT = jax.jit(_ps)
+        return np.asarray(_PS_JIT(np.asarray(q_right, np.float32), np.asarray(q_left, np.float32)),
+                          np.float32)
     J = {n: i for i, n in enumerate(NITE_JOINTS)}
     sk = np.zeros((15, 3))
     base = np.array([0.0, 0.0, 1000.0])
@@ -399,6 +410,8 @@ class SyntheticSource(Source):
     def start(self, now):
         self._start = now
         self._next = 0.0
+        if self.kind == "skeleton":  # compile the skeleton model before the loop starts
+            pose_skeleton(np.zeros(3), np.zeros(3))
 
     def _arm_pose(self, t):
         k = int(t // self.reach_s)
@@ -436,6 +449,8 @@ class SyntheticSource(Source):
     def poll(self, now):
         out = []
         rel = now - self._start
+        if rel - self._next > 5 * self.period:  # fell behind (paused process): skip, don't flood
+            self._next = self.period * math.floor(rel / self.period)
         while self._next <= rel + 1e-9:
             t = self._next
             t_seen = max(t - 0.03, 0.0)  # sensor latency
