@@ -69,6 +69,17 @@ def mj_ik(target_r, seed=(0.6, 0.0, 0.6)):
     return sol.x
 
 
+def mj_ee_velocity(q, qdot):
+    """MuJoCo J(q) q̇ of the right pad (mj_jacSite), (3,)."""
+    m, d = _mj()
+    mj_ee(q)
+    mujoco.mj_comPos(m, d)
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, m.site("ee_r").id)
+    cols = [m.joint(j).dofadr[0] for j in _JOINTS[0]]
+    return jacp[:, cols] @ np.asarray(qdot, float)[0]
+
+
 def contact_oracle(q):
     """Pad touches the side face: ee within 1 mm of / through the plane and inside the face."""
     p = mj_ee(q)
@@ -81,8 +92,15 @@ def contact_oracle(q):
 
 
 @functools.lru_cache(maxsize=None)
+def _traced_step(soft=False, mirror=False):
+    # one compiled program for all five techniques (traced technique index): keeps the suite fast
+    return jax.jit(lambda P, k, s, o: ar.agent_step_traced(P, k, s, o, soft=soft, mirror=mirror))
+
+
 def stepper(technique, soft=False, mirror=False):
-    return ar.make_agent_step(technique, soft=soft, mirror=mirror)
+    f = _traced_step(soft, mirror)
+    k = jnp.asarray(ar.technique_id(technique), jnp.int32)
+    return lambda P, s, o: f(P, k, s, o)
 
 
 def closed_loop(technique, q_user_seq, params=None, mirror=False, contact=True, lean=None,
@@ -158,7 +176,7 @@ def test_ray_hits_match_mujoco_mj_ray(x64):
     size = np.array([0.16, 0.116, 0.024])
     center = np.array([0.16, 0.02, -0.11])
     yaw = 0.3
-    xml = f"""<mujoco><worldbody><body pos="{center[0]} {center[1]} {center[2]}"
+    xml = f"""<mujoco><compiler angle="radian"/><worldbody><body pos="{center[0]} {center[1]} {center[2]}"
         euler="0 0 {yaw}"><geom type="box" size="{size[0]/2} {size[1]/2} {size[2]/2}"/></body>
         </worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
@@ -228,11 +246,14 @@ def test_fig1_behind_plane_z_no_activation_then_inside_activates():
     assert abs(infos[0]["goal"][0][1] + FACE_Y) < 1e-6
     assert [i["locality"][0] for i in infos[:3]] == [0.0, 0.0, 0.0]
     assert [i["active"][0] for i in infos[:3]] == [0.0, 0.0, 0.0]
-    np.testing.assert_allclose(qs[:4, 0], np.stack([qa, qa, qa, qb]), atol=1e-6)  # user control
-    assert infos[3]["locality"][0] == 1.0 and infos[3]["active"][0] == 1.0
-    # next time-step: the agent moves the arm off the user's pose toward the goal
-    assert np.abs(qs[4, 0] - qb).max() > 1e-3
-    goal = infos[3]["goal"][0]
+    # tick 3: the user moved, the robot (one tick of servo latency) is still behind plane Z
+    np.testing.assert_allclose(qs[:5, 0], np.stack([qa, qa, qa, qb, qb]), atol=1e-6)
+    assert infos[3]["locality"][0] == 0.0
+    # tick 4: the end effector is beside the face: locality met, the agent activates ...
+    assert infos[4]["locality"][0] == 1.0 and infos[4]["active"][0] == 1.0
+    # ... and takes control at the next time-step, moving the arm to the last-acquired goal
+    assert np.abs(qs[5, 0] - qb).max() > 1e-3
+    goal = infos[4]["goal"][0]
     d_user = np.linalg.norm(mj_ee(both(qb))[0] - goal)
     d_end = np.linalg.norm(mj_ee(qs[-1])[0] - (goal - ar.default_agent_params().squeeze_m
                                                * np.array([0.0, -1.0, 0.0])))
@@ -257,14 +278,15 @@ def test_fig2_jit_activation_needs_angle_and_speed(q_near):
     normal_in = np.array([0.0, 1.0, 0.0])                    # toward the face (-n)
     cases = {
         "fast_normal": (normal_in, 0.30, 1.0),
-        "oblique": (np.array([np.cos(1.0), np.sin(1.0), 0.0]), 0.30, 0.0),  # 57° from the normal
+        "oblique": (np.array([np.sin(1.0), np.cos(1.0), 0.0]), 0.30, 0.0),  # 57° from the normal
         "slow": (normal_in, 0.01, 0.0),                        # below the speed / field threshold
         "away": (-normal_in, 0.30, 0.0),
     }
     for name, (vdir, speed, expect) in cases.items():
         q_prev, q_now = _jit_pair(vdir, speed, q_near)
-        # independent velocity and angle from MuJoCo finite differences
-        v = (mj_ee(q_now)[0] - mj_ee(q_prev)[0]) / DT
+        # independent velocity J(q) q̇ (MuJoCo mj_jacSite) and its angle to the normal
+        q_now, q_prev = q_now.astype(np.float32), q_prev.astype(np.float32)
+        v = mj_ee_velocity(q_now, (q_now.astype(float) - q_prev) / DT)
         ang = np.arccos(np.clip(v @ normal_in / np.linalg.norm(v), -1, 1))
         s, qc, info = _single_tick("NO_DOF_JIT", q_prev, q_now, P)
         assert info["locality"][0] == 1.0, name
@@ -457,44 +479,58 @@ def random_sequences(key, n_seq, T):
 
 
 @functools.lru_cache(maxsize=None)
-def batched_rollout(technique, soft):
-    def run(P, obs_seq):
+def batched_rollout(soft):
+    """jit(vmap(rollout)) over params, technique index and observation sequences."""
+    def run(P, k, obs_seq):
         s0 = ar.init_agent_state(obs_seq.q_robot[0])
-        _, qs, info = ar.rollout(P, technique, s0, obs_seq, soft=soft)
-        return qs, info["base_cmd"]
-    return jax.jit(jax.vmap(run, in_axes=(None, 0)))
+        _, qs, info = ar.rollout(P, k, s0, obs_seq, soft=soft)
+        return qs, info["base_cmd"], info["authority"]
+    return jax.jit(jax.vmap(run, in_axes=(0, 0, 0)))
 
 
-@pytest.mark.parametrize("technique", [
-    "NO_DOF_JIT",
-    pytest.param("NO_DOF", marks=pytest.mark.slow), pytest.param("ONE_DOF", marks=pytest.mark.slow),
-    pytest.param("TWO_DOF", marks=pytest.mark.slow), pytest.param("FREE", marks=pytest.mark.slow)])
-def test_soft_kernel_tends_to_hard_kernel(technique):
-    """As T -> 0 the soft q_cmd equals the hard one on 1000 random observation sequences."""
-    obs = random_sequences(jax.random.PRNGKey(7), 1000, 24)
-    P = ar.default_agent_params()
-    q_hard, b_hard = batched_rollout(technique, False)(P, obs)
-    q_soft, b_soft = batched_rollout(technique, True)(ar.scale_temperatures(P, 1e-6), obs)
-    q_warm, _ = batched_rollout(technique, True)(P, obs)
+def test_soft_kernel_tends_to_hard_kernel():
+    """As T -> 0 the soft q_cmd equals the hard one on 1000 random observation sequences
+    (200 per technique), batched with vmap over params, technique and observations."""
+    n = 1000
+    obs = random_sequences(jax.random.PRNGKey(7), n, 24)
+    P0 = ar.default_agent_params()
+    P = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,)), P0)
+    P = P._replace(radius_m=jnp.linspace(0.03, 0.08, n))       # vmap over params as well
+    k = jnp.arange(n, dtype=jnp.int32) % 5
+    q_hard, b_hard, a_hard = batched_rollout(False)(P, k, obs)
+    q_soft, b_soft, _ = batched_rollout(True)(ar.scale_temperatures(P, 1e-6), k, obs)
+    q_warm, _, _ = batched_rollout(True)(P, k, obs)
     assert np.all(np.isfinite(np.asarray(q_soft)))
     err = np.abs(np.asarray(q_soft) - np.asarray(q_hard)).max(axis=(1, 2, 3))
-    # ties within 1e-6 of a threshold may flip a gate: allow at most 0.5 % of sequences
+    # a value within ~1e-6 of a threshold may flip a gate: allow at most 0.5 % of sequences
     assert np.mean(err > 1e-4) <= 0.005, np.sort(err)[-10:]
     np.testing.assert_allclose(np.asarray(b_soft), np.asarray(b_hard), atol=1e-5)
     # at the default temperatures the soft kernel is a different (smooth) function
     assert np.abs(np.asarray(q_warm) - np.asarray(q_hard)).max() > 1e-3
-    # the sequences exercise the agent (activation happens in a good share of them)
-    if technique != "FREE":
-        assert np.mean(err < 1e-4) > 0.99
+    # the sequences exercise the agents (each assisted technique takes control in many of them)
+    auth = np.asarray(a_hard).max(axis=(1, 2))
+    k = np.asarray(k)
+    assert auth[k == 0].max() == 0.0                           # FREE never assists
+    for t in range(1, 5):
+        assert np.mean(auth[k == t] > 0) > 0.2, ar.TECHNIQUES[t]
+    # FREE: the command is the (clamped) user input or the held last command
+    lo, hi = np.array([-np.pi, -0.8, -0.3]), np.array([np.pi, 1.6, 2.2])
+    qf, qu, val = np.asarray(q_hard)[k == 0], np.asarray(obs.q_user)[k == 0], np.asarray(
+        obs.valid)[k == 0]
+    np.testing.assert_allclose(qf[val][:, :], np.clip(qu[val], lo, hi), atol=1e-6)
 
 
 def test_soft_loss_gradients_finite_and_nonzero_for_every_param():
     obs = random_sequences(jax.random.PRNGKey(11), 16, 24)
     P = ar.default_agent_params()
-    run = batched_rollout("NO_DOF_JIT", True)
+
+    def run(P, obs_seq):
+        s0 = ar.init_agent_state(obs_seq.q_robot[0])
+        _, qs, info = ar.rollout(P, jnp.int32(2), s0, obs_seq, soft=True)   # NO_DOF_JIT
+        return qs, info["base_cmd"]
 
     def loss(P):
-        qs, base = run(P, obs)
+        qs, base = jax.vmap(run, in_axes=(None, 0))(P, obs)
         target = obs.q_user + 0.05
         return jnp.mean((qs - target) ** 2) + jnp.mean(base ** 2)
 
@@ -508,28 +544,21 @@ def test_soft_loss_gradients_finite_and_nonzero_for_every_param():
 # --------------------------------------------------------------------------- jit / vmap
 
 
-def test_no_retrace_for_new_values_and_vmap_over_batches():
-    traces = []
-
-    @jax.jit
-    def step(P, s, o):
-        traces.append(1)
-        return ar.agent_step(P, "ONE_DOF", s, o)
-
+def test_static_technique_matches_traced_and_never_retraces():
     P = ar.default_agent_params()
     qn = jnp.asarray(q_grasp(), jnp.float32)
-    q = jnp.stack([qn, qn])
+    q = jnp.stack([qn, qn + 0.05])
     s = ar.init_agent_state(q)
-    o = ar.make_obs(q, q, faces())
-    s1, q1, _ = step(P, s, o)
-    s2, q2, _ = step(P._replace(radius_m=jnp.asarray(0.03)), s1,
-                     o._replace(q_user=o.q_user + 0.01, dt=jnp.asarray(0.02)))
-    assert len(traces) == 1
-    # vmap over params (radius) and obs with shared state: mixed in_axes
-    radii = jnp.array([0.0, 0.06])
-    Pb = jax.tree.map(lambda x: jnp.broadcast_to(x, (2,)), P)._replace(radius_m=radii)
-    ob = jax.tree.map(lambda x: jnp.stack([x, x]), o)
-    sb, qb, ib = jax.vmap(lambda P, o: ar.agent_step(P, "ONE_DOF", s, o), in_axes=(0, 0))(Pb, ob)
-    assert np.asarray(ib["active"]).tolist() == [[0.0, 0.0], [1.0, 1.0]]
-    _, q_single, _ = ar.agent_step(P, "ONE_DOF", s, o)
-    np.testing.assert_allclose(qb[1], q_single, atol=1e-6)
+    o = ar.make_obs(q + 0.01, q, faces())
+    step = ar.make_agent_step("ONE_DOF")
+    s1, q1, i1 = step(P, s, o)
+    s2, q2, i2 = step(P._replace(radius_m=jnp.asarray(0.03)), s1,
+                      o._replace(q_user=o.q_user + 0.01, dt=jnp.asarray(0.02)))
+    s3, q3, i3 = step(P, s2, o._replace(contact=jnp.ones(2)))
+    assert step._cache_size() == 1                            # new values: no retrace
+    # the static-technique program and the traced-technique program agree
+    t1 = stepper("ONE_DOF")(P, s, o)
+    np.testing.assert_allclose(q1, t1[1], atol=1e-6)
+    for a, b in zip(jax.tree.leaves(s1), jax.tree.leaves(t1[0]), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    assert float(i1["active"][0]) == 1.0

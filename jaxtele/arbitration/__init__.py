@@ -7,13 +7,16 @@ from jaxtele.arbitration.agent import (
     AgentParams,
     AgentState,
     Obs,
+    TechniqueFlags,
     agent_step,
+    agent_step_traced,
     default_agent_params,
     init_agent_state,
     make_agent_step,
     make_obs,
     rollout,
     scale_temperatures,
+    technique_flags,
     technique_id,
 )
 from jaxtele.arbitration.geometry import (
@@ -29,8 +32,9 @@ from jaxtele.arbitration.geometry import (
 )
 
 __all__ = [
-    "IK_ITERS", "TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "RayHit", "agent_step",
+    "IK_ITERS", "TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "RayHit", "TechniqueFlags", "agent_step",
+    "agent_step_traced",
     "default_agent_params", "init_agent_state", "jit_field", "jit_gate", "jit_terms", "locality",
     "locality_terms", "make_agent_step", "make_obs", "plank_faces", "ray_faces", "rollout",
-    "scale_temperatures", "technique_id",
+    "scale_temperatures", "technique_flags", "technique_id",
 ]

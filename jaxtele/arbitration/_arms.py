@@ -110,30 +110,39 @@ def _solve3(A, b):
     return (adj @ b) / det
 
 
-def dls_fixed(chain: Chain, q0, target, mask, damping_m, iters: int):
+def dls_fixed(chain: Chain, q0, target, mask, damping_m, iters: int, normal=None, w_plane=0.0):
     """Fixed-iteration masked position DLS for one arm.
+
+    With ``w_plane = 1`` only the error component in the plane ⟂ ``normal`` is solved
+    (``W = I - w n nᵀ`` applied to the error and the Jacobian): the partial-DOF agents leave the
+    lateral coordinate, set by the user's roll, to the user.
 
     Args:
       chain: one arm's Chain (3 joints); q0: (3,) seed; target: (3,) world point;
-      mask: (3,) float, 1 = solved, 0 = held; damping_m: () λ (m); iters: static count.
+      mask: (3,) float, 1 = solved, 0 = held; damping_m: () λ (m); iters: static count;
+      normal: (3,) unit plane normal (None: full 3-D error); w_plane: () weight in [0, 1].
 
     Returns:
       ``(q (3,), errs (iters + 1,))``: the solution and the position error (m) after 0..iters
       iterations.
     """
     eye = jnp.eye(3, dtype=q0.dtype)
+    if normal is None:
+        W = eye
+    else:
+        W = eye - w_plane * jnp.outer(normal, normal)
 
     def body(q, _):
         p, _, J = fk_jacobian(chain, q)
-        e = target - p
-        Jm = J[:3] * mask[None, :]
+        e = W @ (target - p)
+        Jm = (W @ J[:3]) * mask[None, :]
         A = Jm @ Jm.T + (damping_m * damping_m) * eye
         dq = Jm.T @ _solve3(A, e)
         q = jnp.clip(q + jnp.clip(dq, -MAX_STEP_RAD, MAX_STEP_RAD), chain.lower, chain.upper)
         return q, safe_norm(e)
 
     q, errs = jax.lax.scan(body, q0, None, length=iters)
-    err_end = safe_norm(target - fk(chain, q)[0])
+    err_end = safe_norm(W @ (target - fk(chain, q)[0]))
     return q, jnp.concatenate([errs, err_end[None]])
 
 
@@ -154,10 +163,11 @@ def ccd_pitch(chain: Chain, q, target):
     return jnp.concatenate([th[None], q[1:]])
 
 
-def arms_dls(q0, target, mask, damping_m, iters: int):
-    """:func:`dls_fixed` on both arms: q0, target, mask (2, 3) -> (q (2, 3), errs (2, iters+1))."""
-    return jax.vmap(dls_fixed, in_axes=(0, 0, 0, 0, None, None))(
-        arm_pair(), q0, target, mask, damping_m, iters)
+def arms_dls(q0, target, mask, damping_m, iters: int, normal, w_plane):
+    """:func:`dls_fixed` on both arms: q0, target, mask, normal (2, 3), w_plane (2,) ->
+    (q (2, 3), errs (2, iters+1))."""
+    return jax.vmap(dls_fixed, in_axes=(0, 0, 0, 0, None, None, 0, 0))(
+        arm_pair(), q0, target, mask, damping_m, iters, normal, w_plane)
 
 
 def arms_ccd(q, target):

@@ -25,7 +25,8 @@ positions in the torso/world frame in metres (see :mod:`jaxtele.arbitration.geom
    * ``NO_DOF`` / ``NO_DOF_JIT``: all three joints by DLS to the grasp point; the user has no input
      until contact. If the DLS error after ``ik_budget_iters`` iterations exceeds ``ik_tol_m`` the
      agent does not activate (user input is used).
-   * ``ONE_DOF``: the user keeps θ3 (roll); the agent sets θ1, θ5 by masked DLS; leaving the
+   * ``ONE_DOF``: the user keeps θ3 (roll), which sets the distance to the face; the agent sets
+     θ1, θ5 by masked DLS on the in-plane error (the goal's coordinates on the face); leaving the
      locality (e.g. rolling away) before contact deactivates it.
    * ``TWO_DOF``: the user keeps θ3, θ5; the agent adjusts θ1 frame by frame with the closed-form
      CCD step (the object plane constrains the lateral coordinate, which θ1 does not change);
@@ -65,9 +66,6 @@ from jaxtele.errors import UnknownNameError
 TECHNIQUES = ("FREE", "NO_DOF", "NO_DOF_JIT", "ONE_DOF", "TWO_DOF")
 IK_ITERS = 10  # static DLS iteration count per tick (the traced budget ik_budget_iters <= this)
 
-# Joints the agent commands before contact, per technique (θ1, θ3, θ5).
-_AGENT_MASK = {"FREE": (0.0, 0.0, 0.0), "NO_DOF": (1.0, 1.0, 1.0), "NO_DOF_JIT": (1.0, 1.0, 1.0),
-               "ONE_DOF": (1.0, 0.0, 1.0), "TWO_DOF": (1.0, 0.0, 0.0)}
 
 
 def technique_id(name) -> int:
@@ -87,6 +85,43 @@ def technique_id(name) -> int:
 
 def _technique_name(technique) -> str:
     return TECHNIQUES[technique_id(technique)]
+
+
+class TechniqueFlags(NamedTuple):
+    """What distinguishes the techniques, as numbers (static NumPy or traced via an index).
+
+    agent_mask (3,): joints (θ1, θ3, θ5) the agent commands before contact; jit (): the JIT gate
+    is required; leave_deact (): leaving the locality before contact deactivates; ccd (): the
+    pitch is set by the CCD step instead of DLS; assist (): the agent may activate at all;
+    in_plane (): before contact the IK solves only the in-plane error (the user's roll sets the
+    distance to the face: 1-/2-DOF).
+    """
+
+    agent_mask: jax.Array  # shape=(3,)
+    jit: jax.Array         # shape=()
+    leave_deact: jax.Array  # shape=()
+    ccd: jax.Array         # shape=()
+    assist: jax.Array      # shape=()
+    in_plane: jax.Array    # shape=()
+
+
+_FLAG_TABLE = {  # technique: (agent_mask, jit, leave_deact, ccd, assist, in_plane)
+    "FREE": ((0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0),
+    "NO_DOF": ((1.0, 1.0, 1.0), 0.0, 0.0, 0.0, 1.0, 0.0),
+    "NO_DOF_JIT": ((1.0, 1.0, 1.0), 1.0, 0.0, 0.0, 1.0, 0.0),
+    "ONE_DOF": ((1.0, 0.0, 1.0), 0.0, 1.0, 0.0, 1.0, 1.0),
+    "TWO_DOF": ((1.0, 0.0, 0.0), 0.0, 1.0, 1.0, 1.0, 1.0),
+}
+
+
+def technique_flags(technique) -> TechniqueFlags:
+    """Flags of a technique given by name / int (NumPy constants) or a traced int index."""
+    if isinstance(technique, (str, int, np.integer)):
+        row = _FLAG_TABLE[_technique_name(technique)]
+        return TechniqueFlags(np.asarray(row[0]), *(np.asarray(v) for v in row[1:]))
+    idx = jnp.asarray(technique, jnp.int32)
+    cols = list(zip(*(_FLAG_TABLE[n] for n in TECHNIQUES), strict=True))
+    return TechniqueFlags(*(jnp.asarray(np.asarray(c, np.float64))[idx] for c in cols))
 
 
 class AgentParams(NamedTuple):
@@ -298,9 +333,26 @@ def agent_step(params: AgentParams, technique, state: AgentState, obs: Obs, soft
     Jit with ``static_argnames=("technique", "soft", "mirror", "ik_iters")`` (or use
     :func:`make_agent_step`); vmap over params/state/obs.
     """
+    name = _technique_name(technique)
+    return _agent_core(params, technique_flags(name), state, obs, soft, mirror, ik_iters,
+                       skip_ik=(name == "FREE"))
+
+
+def agent_step_traced(params: AgentParams, technique_index, state: AgentState, obs: Obs,
+                      soft: bool = False, mirror: bool = False, ik_iters: int = IK_ITERS):
+    """:func:`agent_step` with the technique as a *traced* int32 index into :data:`TECHNIQUES`.
+
+    One compiled program serves all five techniques (the technique switches are arithmetic
+    flags, :class:`TechniqueFlags`); it computes every branch, so prefer :func:`agent_step` with a
+    static technique at run time. Used to batch Monte Carlo studies over techniques with ``vmap``.
+    """
+    return _agent_core(params, technique_flags(technique_index), state, obs, soft, mirror,
+                       ik_iters, skip_ik=False)
+
+
+def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
     from jaxtele.retarget.gestures import gestures
 
-    name = _technique_name(technique)
     _check_obs(obs)
     P = params
     S = state
@@ -355,81 +407,66 @@ def agent_step(params: AgentParams, technique, state: AgentState, obs: Obs, soft
     gest, base_cmd = gestures(qu_raw, lean, yaw, P, soft=soft)
 
     ones2 = jnp.ones((2,), dtype)
-    if name == "FREE":
-        ik_ok = ones2
-        ik_err = jnp.zeros((2,), dtype)
-        active_n = touched_n = jnp.zeros((2,), dtype)
-        locked_n = jnp.zeros((), dtype)
-        released = jnp.zeros((), dtype)
-        recal_n = jnp.zeros((2,), dtype)
-        armed_n, q_hold_n, q_agent_n, q_sol = S.armed, S.q_hold, qu, qu
-        p_lock_n, p_user_lock_n = S.p_lock, S.p_user_lock
-        timer_n = gest * (S.gesture_timer_s + dt)
-        q_c = qu
-        authority = jnp.zeros((2,), dtype)
+    F = flags
+    act, tch, lck = S.active, S.touched, S.locked
+    tmask = jnp.asarray(F.agent_mask, dtype)[None, :]              # (1, 3)
+    tch3 = tch[:, None]
+    act3 = act[:, None]
+    # targets: grasp point (goal pushed into the face) or the locked transport targets
+    p_grasp = goal - P.squeeze_m * g_n
+    disp = jnp.mean(p_user - S.p_user_lock, axis=0)               # (3,) common mode
+    p_tgt = tch3 * (S.p_lock + lck * disp[None, :]) + (1.0 - tch3) * p_grasp
+    # 5. IK toward the target: DLS (masked by technique; all joints once touched), CCD (2-DOF)
+    if skip_ik:
+        q_sol, ik_ok, ik_err = qu, ones2, jnp.zeros((2,), dtype)
     else:
-        act, tch, lck = S.active, S.touched, S.locked
-        tmask = jnp.asarray(_AGENT_MASK[name], dtype)[None, :]     # (1, 3)
-        tch3 = tch[:, None]
-        act3 = act[:, None]
-        # targets: grasp point (goal pushed into the face) or the locked transport targets
-        p_grasp = goal - P.squeeze_m * g_n
-        disp = jnp.mean(p_user - S.p_user_lock, axis=0)           # (3,) common mode
-        p_tgt = tch3 * (S.p_lock + lck * disp[None, :]) + (1.0 - tch3) * p_grasp
-        # 5. IK toward the target: DLS (masked by technique; all joints once touched)
         mask = tch3 + (1.0 - tch3) * tmask
         seed = act3 * S.q_sol + (1.0 - act3) * qr
         seed = mask * seed + (1.0 - mask) * qu
-        q_dls, errs = _arms.arms_dls(seed, p_tgt, mask, P.ik_damping_m, ik_iters)
+        w_plane = jnp.asarray(F.in_plane, dtype) * (1.0 - tch)
+        q_dls, errs = _arms.arms_dls(seed, p_tgt, mask, P.ik_damping_m, ik_iters, g_n, w_plane)
         ik_err = _arms.interp_errs(errs, P.ik_budget_iters)
-        ik_ok = gate(P.ik_tol_m - ik_err, P.temp_dist_m, soft)
-        if name == "TWO_DOF":
-            th1 = act[:, None] * S.q_sol[:, :1] + (1.0 - act[:, None]) * qr[:, :1]
-            q_ccd = _arms.arms_ccd(jnp.concatenate([th1, qu[:, 1:]], axis=1), p_tgt)
-            q_sol = tch3 * q_dls + (1.0 - tch3) * q_ccd
-            ik_ok = ones2                          # CCD has no convergence budget
-        else:
-            q_sol = q_dls
+        ccd = jnp.asarray(F.ccd, dtype)
+        ik_ok = ccd + (1.0 - ccd) * gate(P.ik_tol_m - ik_err, P.temp_dist_m, soft)  # CCD: no budget
+        th1 = act[:, None] * S.q_sol[:, :1] + (1.0 - act[:, None]) * qr[:, :1]
+        q_ccd = _arms.arms_ccd(jnp.concatenate([th1, qu[:, 1:]], axis=1), p_tgt)
+        q_sol = ccd * (tch3 * q_dls + (1.0 - tch3) * q_ccd) + (1.0 - ccd) * q_dls
 
-        # activation / deactivation (decided now, effective from the next tick)
-        g_on = S.armed * loc * ik_ok
-        if name == "NO_DOF_JIT":
-            g_on = g_on * jitg
-        on_ev = (1.0 - act) * g_on
-        if name in ("ONE_DOF", "TWO_DOF"):
-            off_ev = act * (1.0 - tch) * (1.0 - loc)
-        else:
-            off_ev = jnp.zeros((2,), dtype)
-        c_gate = gate(contact - 0.5, P.temp_contact, soft)
-        touch_ev = act * (1.0 - tch) * c_gate
-        touched1 = tch + touch_ev
-        lock_ev = (1.0 - lck) * touched1[0] * touched1[1]
-        locked1 = lck + lock_ev
-        timer_n = gest * (S.gesture_timer_s + dt)
-        released = lck * gate(timer_n - P.release_hold_s, P.temp_time_s, soft)
-        keep = 1.0 - released
-        active_n = jnp.clip(act + on_ev - off_ev, 0.0, 1.0) * keep
-        touched_n = touched1 * keep
-        locked_n = locked1 * keep
-        off_all = jnp.clip(off_ev + act * released, 0.0, 1.0)      # (2,)
-        armed_n = (S.armed + (1.0 - S.armed) * (1.0 - loc)) * keep
+    # activation / deactivation (decided now, effective from the next tick)
+    use_jit = jnp.asarray(F.jit, dtype)
+    g_on = jnp.asarray(F.assist, dtype) * S.armed * loc * ik_ok * (use_jit * jitg + 1.0 - use_jit)
+    on_ev = (1.0 - act) * g_on
+    off_ev = jnp.asarray(F.leave_deact, dtype) * act * (1.0 - tch) * (1.0 - loc)
+    c_gate = gate(contact - 0.5, P.temp_contact, soft)
+    touch_ev = act * (1.0 - tch) * c_gate
+    touched1 = tch + touch_ev
+    lock_ev = (1.0 - lck) * touched1[0] * touched1[1]
+    locked1 = lck + lock_ev
+    timer_n = gest * (S.gesture_timer_s + dt)
+    released = lck * gate(timer_n - P.release_hold_s, P.temp_time_s, soft)
+    keep = 1.0 - released
+    active_n = jnp.clip(act + on_ev - off_ev, 0.0, 1.0) * keep
+    touched_n = touched1 * keep
+    locked_n = locked1 * keep
+    off_all = jnp.clip(off_ev + act * released, 0.0, 1.0)          # (2,)
+    armed_n = (S.armed + (1.0 - S.armed) * (1.0 - loc)) * keep
 
-        # agent command: rate-limited interpolation toward the solution, technique's joints only
-        base = act3 * S.q_agent + (1.0 - act3) * S.q_cmd
-        q_ag = rate_limit(base, q_sol, P.interp_rate_rad_s * dt)
-        am = tch3 + (1.0 - tch3) * tmask
-        q_agent_n = am * q_ag + (1.0 - am) * qu
-        # command with the previous tick's authority (the agent acts from the next time-step)
-        r3 = S.recal[:, None]
-        q_c = qu + act3 * (q_agent_n - qu) + (1.0 - act3) * r3 * (S.q_hold - qu)
-        q_c = jnp.clip(q_c, lower, upper)
-        authority = act + (1.0 - act) * S.recal
-        # recalibration after release / deactivation
-        recal1 = jnp.maximum(S.recal - P.recal_rate_1_s * dt, 0.0)
-        recal_n = recal1 + (1.0 - recal1) * off_all
-        q_hold_n = S.q_hold + off_all[:, None] * (q_c - S.q_hold)
-        p_lock_n = S.p_lock + touch_ev[:, None] * (p_grasp - S.p_lock)
-        p_user_lock_n = S.p_user_lock + lock_ev * (p_user - S.p_user_lock)
+    # agent command: rate-limited interpolation toward the solution, technique's joints only
+    base = act3 * S.q_agent + (1.0 - act3) * S.q_cmd
+    q_ag = rate_limit(base, q_sol, P.interp_rate_rad_s * dt)
+    am = tch3 + (1.0 - tch3) * tmask
+    q_agent_n = am * q_ag + (1.0 - am) * qu
+    # command with the previous tick's authority (the agent acts from the next time-step)
+    r3 = S.recal[:, None]
+    q_c = qu + act3 * (q_agent_n - qu) + (1.0 - act3) * r3 * (S.q_hold - qu)
+    q_c = jnp.clip(q_c, lower, upper)
+    authority = act + (1.0 - act) * S.recal
+    # recalibration after release / deactivation
+    recal1 = jnp.maximum(S.recal - P.recal_rate_1_s * dt, 0.0)
+    recal_n = recal1 + (1.0 - recal1) * off_all
+    q_hold_n = S.q_hold + off_all[:, None] * (q_c - S.q_hold)
+    p_lock_n = S.p_lock + touch_ev[:, None] * (p_grasp - S.p_lock)
+    p_user_lock_n = S.p_user_lock + lock_ev * (p_user - S.p_user_lock)
 
     # discreetness metrics
     qdot_c = (q_c - S.q_cmd) / dt
@@ -483,12 +520,15 @@ def rollout(params: AgentParams, technique, state: AgentState, obs_seq: Obs, sof
             mirror: bool = False, ik_iters: int = IK_ITERS):
     """Run :func:`agent_step` over a sequence (``lax.scan``): obs leaves have a leading time axis.
 
+    ``technique`` is a static name / int, or a traced int32 index (:func:`agent_step_traced`).
     Returns ``(final_state, q_cmd (T, 2, 3), info with a leading T axis)``.
     """
-    name = _technique_name(technique)
+    static = isinstance(technique, (str, int, np.integer))
+    tech = _technique_name(technique) if static else technique
 
     def body(s, o):
-        s2, q, info = agent_step(params, name, s, o, soft=soft, mirror=mirror, ik_iters=ik_iters)
+        f = agent_step if static else agent_step_traced
+        s2, q, info = f(params, tech, s, o, soft=soft, mirror=mirror, ik_iters=ik_iters)
         return s2, (q, info)
 
     s, (qs, infos) = jax.lax.scan(body, state, obs_seq)
