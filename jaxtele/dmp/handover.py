@@ -47,7 +47,7 @@ from jax import lax
 from jax.scipy.special import erf
 
 from jaxtele._validate import check_finite, check_positive, check_shape, is_tracer
-from jaxtele.dmp.basis import basis_centers_widths, forcing
+from jaxtele.dmp.basis import basis_centers_widths, normalized_activations
 from jaxtele.errors import RangeError, ShapeError
 
 TRACE_COUNTS = {"step": 0, "rollout": 0}  # incremented at trace time only (no-retrace tests)
@@ -203,19 +203,13 @@ def _accel(p, x, v, x0, f, wg, g, gd):
     return (1.0 - wg) * shape + wg * goal - p.D * v
 
 
-def _interval(p: DMPParams, st: DMPState, g0, gd0, g1, gd1, h) -> DMPState:
-    """One RK4 step of length h with the goal a cubic Hermite curve between (g0, gd0), (g1, gd1)."""
+def _rk4(p: DMPParams, st: DMPState, f0, fm, f1, w0, wm, w1, g0, gd0, g1, gd1, s1, h) -> DMPState:
+    """RK4 step of (x, v) given the forcing term and gate at t, t + h/2, t + h; the goal is the
+    cubic Hermite curve between (g0, gd0) and (g1, gd1). ``s1`` is the exact phase at t + h."""
     half = 0.5 * h
     inv_tau = 1.0 / p.tau
     gm = 0.5 * (g0 + g1) + (h / 8.0) * (gd0 - gd1)
     gdm = 1.5 * (g1 - g0) / h - 0.25 * (gd0 + gd1)
-    s0 = st.s
-    sm = s0 * jnp.exp(-p.alpha * half * inv_tau)
-    s1 = s0 * jnp.exp(-p.alpha * h * inv_tau)
-    f0 = forcing(p.weights, p.centers, p.widths, s0)
-    fm = forcing(p.weights, p.centers, p.widths, sm)
-    f1 = forcing(p.weights, p.centers, p.widths, s1)
-    w0, wm, w1 = gate(p, st.t), gate(p, st.t + half), gate(p, st.t + h)
     x, v, x0 = st.x, st.v, st.x0
 
     k1x = v * inv_tau
@@ -233,6 +227,22 @@ def _interval(p: DMPParams, st: DMPState, g0, gd0, g1, gd1, h) -> DMPState:
     x_new = x + sixth * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
     v_new = v + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     return DMPState(x=x_new, v=v_new, s=s1, t=st.t + h, x0=x0)
+
+
+def _interval(p: DMPParams, st: DMPState, g0, gd0, g1, gd1, h) -> DMPState:
+    """One RK4 step of length h from ``st`` (phase and gate evaluated from the state)."""
+    half = 0.5 * h
+    inv_tau = 1.0 / p.tau
+    # phase, forcing term and gate at t, t + h/2, t + h in one vectorised evaluation
+    offs = jnp.stack([jnp.zeros_like(half), half, h])
+    ss = st.s * jnp.exp(-p.alpha * offs * inv_tau)                  # (3,)
+    Phi = jax.vmap(lambda s_: normalized_activations(p.centers, p.widths, s_))(ss)
+    F = Phi @ p.weights.T                                           # (3, d)
+    Wg = gate(p, st.t + offs)                                       # (3,)
+    f0, fm, f1 = F[0], F[1], F[2]
+    w0, wm, w1 = Wg[0], Wg[1], Wg[2]
+    s1 = ss[2]
+    return _rk4(p, st, f0, fm, f1, w0, wm, w1, g0, gd0, g1, gd1, s1, h)
 
 
 @jax.jit
@@ -324,32 +334,42 @@ _goal_velocity_jit = jax.jit(_goal_velocity, static_argnames=("method", "tc", "m
 
 
 def _rollout_impl(p, x0, goal_traj, goal_vel, dt, return_state: bool, interp: str):
+    """Rollout from rest at x0 (t = 0, s = 1). Phase, forcing term and gate do not depend on the
+    state, so they are evaluated for all half-step times at once (vectorised) before the scan;
+    the sequential loop only runs the RK4 update of (x, v)."""
     TRACE_COUNTS["rollout"] += 1
     st0 = _init_state(p, x0)
-    if goal_traj.shape[0] == 1:
+    T = goal_traj.shape[0]
+    if T == 1:
         sts = jax.tree_util.tree_map(lambda a: a[None], st0)
         return (sts.x, sts) if return_state else sts.x
+    n = T - 1
+    th = jnp.arange(2 * n + 1, dtype=x0.dtype) * (0.5 * dt)          # half-step times
+    s_all = jnp.exp(-p.alpha * th / p.tau)                          # exact phase (4c)
+    Phi = jax.vmap(lambda s: normalized_activations(p.centers, p.widths, s))(s_all)
+    F = Phi @ p.weights.T                                           # (2n+1, d): f_w, eq. (5)
+    Wg = gate(p, th)                                                # (2n+1,): eq. (6)
+    F0, Fm, F1 = F[0:-1:2], F[1::2], F[2::2]
+    W0, Wm, W1 = Wg[0:-1:2], Wg[1::2], Wg[2::2]
+    S1 = s_all[2::2]
+    g0, gd0 = goal_traj[:-1], goal_vel[:-1]
     if interp == "hermite":
-        inputs = (goal_traj[:-1], goal_vel[:-1], goal_traj[1:], goal_vel[1:])
+        g1, gd1 = goal_traj[1:], goal_vel[1:]
+    else:  # first-order hold: what step() does
+        g1, gd1 = g0 + gd0 * dt, gd0
 
-        def body(st, inp):
-            g0, gd0, g1, gd1 = inp
-            st = _interval(p, st, g0, gd0, g1, gd1, dt)
-            return st, (st if return_state else st.x)
-    else:
-        inputs = (goal_traj[:-1], goal_vel[:-1])
+    def body(st, inp):
+        st = _rk4(p, st, *inp, dt)
+        return st, (st if return_state else st.x)
 
-        def body(st, inp):
-            g0, gd0 = inp
-            st = _interval(p, st, g0, gd0, g0 + gd0 * dt, gd0, dt)
-            return st, (st if return_state else st.x)
-
-    _, out = lax.scan(body, st0, inputs)
+    _, out = lax.scan(body, st0, (F0, Fm, F1, W0, Wm, W1, g0, gd0, g1, gd1, S1), unroll=_UNROLL)
     if return_state:
         sts = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), st0, out)
         return sts.x, sts
     return jnp.concatenate([x0[None], out], axis=0)
 
+
+_UNROLL = 1
 
 _rollout_jit = jax.jit(_rollout_impl, static_argnames=("return_state", "interp"))
 
