@@ -302,8 +302,15 @@ def analyse_handover(design: HandoverDesign, out: HandoverOutcome) -> dict:
                 sp[f"{a}|{b}"] = {"rho": r.rho, "p": r.p, "n": r.n}
             else:
                 sp[f"{a}|{b}"] = {"rho": float("nan"), "p": float("nan"), "n": int(ok.sum())}
+    extra = {}
+    if "max_torque_ratio" in out.measures:
+        v = np.asarray(out.measures["max_torque_ratio"], dtype=np.float64)
+        extra["max_torque_ratio"] = {nm: _pct(v[speed_trials & (design.speed == i)])
+                                     for i, nm in enumerate(SPEED_NAMES)}
+        extra["max_torque_ratio"]["Verbal"] = _pct(v[verbal])
     # Table I: per posture; Table II: per condition; both with the failure causes
     return {
+        **extra,
         "success_rate": float(s.mean()) if s.size else float("nan"),
         "n_success": int(s.sum()),
         "base": {**_rate(s[base]), "failures": causes(base)},
