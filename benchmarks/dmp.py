@@ -110,6 +110,13 @@ def bench_jaxtele(batches, param_batch, quick):
         return (time.perf_counter() - t0) / n_calls
 
     out["tick_jit_us"] = 1e6 * min(ticks(dmp.step) for _ in range(5))
+    # floor: a jitted function with the same arguments and outputs doing almost nothing
+    floor = jax.jit(lambda p, s, g, gv, dt: s._replace(x=s.x + g * dt, v=s.v * p.K, t=s.t + dt,
+                                                       s=s.s * p.alpha, x0=s.x0 * 1.0))
+    jax.block_until_ready(floor(p, st, gj, gvj, dtj))
+    out["tick_dispatch_floor_us"] = 1e6 * min(ticks(floor) for _ in range(5))
+    # the tick's own compute, amortised inside the rollout's scan (no Python dispatch)
+    out["tick_compute_in_scan_us"] = 1e3 * out["single_kernel_ms"] / (T - 1)
     compiled = dmp.step.lower(p, st, gj, gvj, dtj).compile()
     out["tick_aot_us"] = 1e6 * min(ticks(compiled) for _ in range(5))
     # latency of one isolated tick (result fetched to host, as a control loop does)
@@ -161,9 +168,15 @@ def main():
                     "jax": jax.__version__, "backend": jax.default_backend(), "note":
                     "2-core sandbox CPU shared with other jobs; best of repeats"},
     }
-    res["movement_primitives"] = bench_movement_primitives()
-    res["pydmps"] = bench_pydmps()
+    # peers before and after ours (the CPU is shared: keep the best of both passes)
+    mp1, pd1 = bench_movement_primitives(), bench_pydmps()
     res["jaxtele"] = bench_jaxtele(batches, 1000, args.quick)
+    mp2, pd2 = bench_movement_primitives(), bench_pydmps()
+    res["movement_primitives"] = min(mp1, mp2, key=lambda r: r["single_ms"])
+    res["pydmps"] = min(pd1, pd2, key=lambda r: r["single_ms"])
+    # contention: movement-primitives' measured time over its published anchor (21.9 ms)
+    res["machine"]["slowdown_vs_anchor"] = res["movement_primitives"]["single_ms"] / 21.9
+    res["machine"]["loadavg"] = os.getloadavg()
     j, mp, pd = res["jaxtele"], res["movement_primitives"], res["pydmps"]
     best_batch = max(v["rollouts_per_s"] for v in j["batch_goals"].values())
     res["ratios"] = {
@@ -188,11 +201,14 @@ def main():
     rows += [
         ("jaxtele step tick, jitted call", f"{j['tick_jit_us']:.1f} us"),
         ("jaxtele step tick, AOT executable", f"{j['tick_aot_us']:.1f} us"),
+        ("jit dispatch floor (same args, no work)", f"{j['tick_dispatch_floor_us']:.1f} us"),
+        ("tick compute inside a scan", f"{j['tick_compute_in_scan_us']:.2f} us"),
         ("jaxtele tick latency p50/p99 (AOT, synced)",
          f"{j['tick_latency_us']['p50']:.1f} / {j['tick_latency_us']['p99']:.1f} us"),
     ]
     for k, v in res["ratios"].items():
         rows.append((f"ratio {k}", f"{v:.1f}x"))
+    rows.append(("CPU slowdown vs the mp anchor (contention)", f"{res['machine']['slowdown_vs_anchor']:.1f}x"))
     w = max(len(r[0]) for r in rows)
     for name, val in rows:
         print(f"{name:<{w}}  {val}")
