@@ -215,7 +215,47 @@ def main():
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(res, f, indent=2)
-    print("wrote", args.out)
+    md = os.path.splitext(args.out)[0] + ".md"
+    with open(md, "w") as f:
+        f.write(_markdown(res, rows))
+    print("wrote", args.out, "and", md)
+
+
+def _markdown(res, rows):
+    j, mp, r, m = res["jaxtele"], res["movement_primitives"], res["ratios"], res["machine"]
+    lines = [
+        "## DMP rollouts (issue 4)",
+        "",
+        "10-D DMP, 1 s at 1 ms (1001 samples), 50 bases per dimension in every library; "
+        "jaxtele = handover DMP of seed 2 eq. (7), RK4, float32. Machine: the 2-core CPU of this "
+        f"sandbox, 2026-12-12, shared with other jobs (load average {m['loadavg'][0]:.1f}; "
+        f"movement-primitives ran {m['slowdown_vs_anchor']:.1f}x slower than its published "
+        "21.9 ms anchor), so quote the ratios, measured side by side in one process "
+        "(best of repeats; peers timed before and after jaxtele, best kept).",
+        "",
+        "| measurement | value |",
+        "|---|---|",
+    ]
+    lines += [f"| {a} | {b} |" for a, b in rows]
+    lines += [
+        "",
+        f"* Single rollout: **{r['single_vs_movement_primitives']:.0f}x faster** than "
+        f"movement-primitives' Cython RK4 through the validating public entry point "
+        f"({mp['single_ms'] / j['single_kernel_ms']:.0f}x for the bare jitted kernel, which is "
+        "what a call inside the user's own `jax.jit` costs), "
+        f"{r['single_vs_pydmps']:.0f}x faster than pydmps.",
+        f"* Batched (vmap over goals): {r['batched_goals_vs_mp_single_rate']:.0f}x "
+        "movement-primitives' single-rollout rate (target >= 300x); vmap over parameters "
+        f"(own weights and gate per rollout, batch 1000): {r['batched_params_vs_mp_single_rate']:.0f}x.",
+        f"* Control tick: {j['tick_jit_us']:.0f} us per jitted `step` call on this loaded CPU; "
+        f"a jitted no-op with the same arguments costs {j['tick_dispatch_floor_us']:.0f} us here, "
+        f"and the tick's arithmetic inside a scan costs {j['tick_compute_in_scan_us']:.1f} us: the "
+        "tick is JAX dispatch-bound. Scaled by the contention factor the call would take "
+        f"~{j['tick_jit_us'] / m['slowdown_vs_anchor']:.0f} us on a quiet core (estimate, not "
+        "measured); the < 20 us target could not be verified on this shared machine.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -26,14 +26,28 @@ Transformation system, implemented literally (seed 2, eq. (7)), one copy per dim
 Integration: classic RK4 on (x, v) over each tick; the canonical system is integrated exactly.
 Inside a tick the goal is a cubic Hermite curve through (g_k, dg_k) and (g_{k+1}, dg_{k+1})
 (:func:`rollout` with a known goal trajectory: 4th-order accurate in dt), or the first-order hold
-``g + dg * theta`` (:func:`step`, the real-time tick, which only knows the current goal).
-Measured against SciPy ``solve_ivp`` (DOP853, rtol 1e-12) on a moving goal with non-zero weights,
-the global position error of the Hermite rollout is ~1e-7 m at 100 Hz and falls as dt^4
-(tests/test_dmp.py).
+``g + dg * theta`` (:func:`step`, the real-time tick, which only knows the current goal; first
+order in dt because dg is held over the tick). Measured against SciPy ``solve_ivp`` (DOP853,
+rtol 1e-12) on a moving goal with non-zero weights (tests/test_dmp.py): Hermite rollout
+2.0e-7 m at 100 Hz, 3.6e-6 m at 50 Hz (order 4.2); first-order hold 4.1e-4 m at 100 Hz (order 1.1).
+In :func:`rollout` phase, forcing term and gate do not depend on the state, so they are evaluated
+for all half-step times in one vectorised pass before the ``lax.scan``.
 
-Defaults give a human-like 0.5 m reach in about 1 s with the transition at mid-reach once the
-weights are fitted to a minimum-jerk demonstration of 1 s (``tau = 1``, ``mu = 0.5``,
-``sigma = 0.1``; see :func:`jaxtele.dmp.fit_weights_lstsq` and :mod:`jaxtele.dmp.demos`).
+Goal jumps (documented bound). With the gate closed and the DMP at rest, a goal jump ``delta``
+gives the closed-form response ``x/delta = 1 + exp(-z) ((kappa - 1) z - 1)``, ``z = sqrt(K) t/tau``,
+``kappa = K_v / (tau sqrt K)`` (the jump's goal-velocity impulse integrates to ``delta`` whatever
+the velocity filter, because the Hermite goal is consistent with its samples). Hence **no
+overshoot for K_v <= tau sqrt(K)** -- the default ``K_v = tau sqrt(K)`` is the largest such gain --
+and an overshoot of ``(kappa - 1) exp(-kappa / (kappa - 1)) delta`` above it (13.5 % at the
+zero-lag gain ``K_v = D tau``). Jumps mid-motion with the defaults stay below 1 % of the jump in
+the tests.
+
+Defaults: ``K = 100`` (``D = 20``), ``alpha = 4``, ``tau = 1``, ``mu = 0.5``, ``sigma = 0.1``,
+``K_v = tau sqrt(K) = 10``. Fitted to a minimum-jerk demonstration (0.5 m in 1 s, 20 bases) they
+reproduce it to 0.6 mm RMS with the transition at mid-reach (see
+:func:`jaxtele.dmp.fit_weights_lstsq` and :mod:`jaxtele.dmp.demos`). Because the shape attractor
+of (7) has unit gain against ``D = 20``, the weights are large (hundreds of metres: ``f_w`` must
+supply ``D tau dx/dt``); ``shape_gain = K`` gives far smaller ones (max 8 vs 550 for that reach).
 """
 
 from __future__ import annotations
@@ -147,6 +161,8 @@ def validate_params(p: DMPParams) -> None:
     """Boundary checks of a :class:`DMPParams` (skipped for traced leaves)."""
     if not isinstance(p, DMPParams):
         raise ShapeError(f"params: expected DMPParams, got {type(p).__name__}")
+    if not any(is_tracer(a) for a in p):
+        p = DMPParams(*jax.device_get(tuple(p)))   # one batched host transfer for the checks
     if np.ndim(p.weights) != 2:
         raise ShapeError(f"params.weights: expected shape (d, N), got {np.shape(p.weights)}")
     n = np.shape(p.weights)[1]
@@ -374,6 +390,13 @@ _UNROLL = 1
 _rollout_jit = jax.jit(_rollout_impl, static_argnames=("return_state", "interp"))
 
 
+def _as(x, dtype):
+    """``jnp.asarray(x, dtype)`` without the dispatch when ``x`` already is such an array."""
+    if isinstance(x, jax.Array) and x.dtype == dtype:
+        return x
+    return jnp.asarray(x, dtype)
+
+
 def rollout(p: DMPParams, x0, goal_traj, dt, goal_vel=None, return_state: bool = False,
             interp: str = "hermite"):
     """Integrate eq. (7) along a sampled (moving) goal trajectory.
@@ -400,24 +423,30 @@ def rollout(p: DMPParams, x0, goal_traj, dt, goal_vel=None, return_state: bool =
     """
     validate_params(p)
     d = p.n_dims
+    x0_c, goal_c, gv_c = x0, goal_traj, goal_vel
+    concrete = [a for a in (x0, goal_traj, goal_vel) if isinstance(a, jax.Array) and not is_tracer(a)]
+    if concrete:  # fetch device arrays for the value checks in one batched transfer
+        fetched = iter(jax.device_get(concrete))
+        x0_c, goal_c, gv_c = (next(fetched) if (isinstance(a, jax.Array) and not is_tracer(a))
+                              else a for a in (x0, goal_traj, goal_vel))
     check_shape("x0", x0, (d,))
     check_shape("goal_traj", goal_traj, (None, d))
     if np.shape(goal_traj)[0] < 1:
         raise ShapeError("goal_traj: needs at least one sample")
-    check_finite("x0", x0)
-    check_finite("goal_traj", goal_traj)
+    check_finite("x0", x0_c)
+    check_finite("goal_traj", goal_c)
     check_positive("dt", dt)
     if interp not in ("hermite", "hold"):
         raise RangeError(f"interp: must be 'hermite' or 'hold', got {interp!r}")
     dtype = p.weights.dtype
-    x0 = jnp.asarray(x0, dtype)
-    goal_traj = jnp.asarray(goal_traj, dtype)
+    x0 = _as(x0, dtype)
+    goal_traj = _as(goal_traj, dtype)
     if goal_vel is None:
         goal_vel = goal_velocity(goal_traj, dt)
     else:
         check_shape("goal_vel", goal_vel, tuple(np.shape(goal_traj)))
-        check_finite("goal_vel", goal_vel)
-        goal_vel = jnp.asarray(goal_vel, dtype)
+        check_finite("goal_vel", gv_c)
+        goal_vel = _as(goal_vel, dtype)
     if not is_tracer(dt):
         dt = jnp.asarray(dt, dtype)
     return _rollout_jit(p, x0, goal_traj, goal_vel, dt, return_state, interp)
