@@ -1,53 +1,61 @@
-"""``jaxtele demo``: the main job on embedded defaults.
+"""``jaxtele demo``: the main job on the shipped tuned config.
 
-For now: load both robots, print their chains, and run a batched FK/Jacobian check against MuJoCo
-with timing. (The avateering + handover Monte Carlo replaces this once the studies exist.)
+A quick avateering Monte Carlo (seed 1 design, reduced: ``--users`` × ``--tries`` × 5 techniques)
+and a quick handover Monte Carlo (seed 2 design, reduced: ``--partners`` × 3 postures × (1 base +
+5 speeds + 1 verbal)) on ``tuning/configs/tuned.json``, simulated in MJX; prints both result
+tables and writes the figures and JSON results into ``--out`` (default ``jaxtele_demo/``).
+The full seed-size studies are ``jaxtele evaluate --study avateering|handover``.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 
-def run_kinematics_demo(batch: int = 10_000) -> dict:
-    import jax
-    import mujoco
-    import numpy as np
+def run_demo(out="jaxtele_demo", users: int = 4, tries: int = 1, partners: int = 1,
+             seed: int = 0, config=None, progress: bool = True) -> dict:
+    """Run both quick studies; returns ``{"avateering": result, "handover": result, "files": [...]}``."""
+    from jaxtele.tuning import _cache, configs, plots, report
+    from jaxtele.tuning.studies import avateering_study, handover_study
 
-    import jaxtele as jt
-
-    out = {}
-    for name, model in (("lwr4", "lwr4"), ("darwin_right_arm", "darwin"), ("darwin_left_arm", "darwin")):
-        ch = jt.load_chain(name)
-        print(ch.describe())
-        qs = jt.random_configurations(ch, jax.random.PRNGKey(0), batch)
-        f = jax.jit(jax.vmap(jt.fk_jacobian, in_axes=(None, 0)))
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(ch, qs))
-        t_compile = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        p, R, J = jax.block_until_ready(f(ch, qs))
-        t_run = time.perf_counter() - t0
-        m = mujoco.MjModel.from_xml_path(str(jt.model_path(model)))
-        d = mujoco.MjData(m)
-        sid = m.site(ch.site_name).id
-        err = 0.0
-        for k in range(0, batch, max(1, batch // 100)):
-            for i, jn in enumerate(ch.joint_names):
-                d.qpos[m.joint(jn).qposadr[0]] = float(qs[k, i])
-            mujoco.mj_kinematics(m, d)
-            err = max(err, float(np.abs(np.asarray(p[k]) - d.site_xpos[sid]).max()))
-        print(f"  batched fk+jacobian: {batch} configs in {t_run * 1e3:.2f} ms "
-              f"({batch / t_run:.3g}/s, compile {t_compile:.2f} s); max |p - MuJoCo| = {err:.2e} m\n")
-        out[name] = {"batch": batch, "seconds": t_run, "compile_s": t_compile, "max_err_m": err}
-    return out
+    _cache.enable()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = configs.load(config)
+    print(f"jaxtele demo: tuned config {config or configs.TUNED_PATH} ({cfg.get('name')})")
+    t0 = time.perf_counter()
+    av = avateering_study(users, tries, seed, agent_params=configs.agent_params(cfg),
+                          progress=progress)
+    print(report.avateering_table(av))
+    files = plots.plot_avateering(av, out / "avateering.png")
+    files.append(report.write_json(av, out / "avateering.json"))
+    print()
+    ho = handover_study(partners, seed, dmp_params=configs.dmp_params(cfg), n_base=1,
+                        speed_reps=1, verbal_reps=1, progress=progress)
+    print(report.handover_table(ho))
+    files += plots.plot_handover(ho, out / "handover.png")
+    files.append(report.write_json(ho, out / "handover.json"))
+    print()
+    for f in files:
+        print(f"wrote {f}")
+    print(f"demo done in {time.perf_counter() - t0:.0f} s")
+    return {"avateering": av, "handover": ho, "files": files}
 
 
 def _cmd(args) -> int:
-    run_kinematics_demo()
+    run_demo(args.out, args.users, args.tries, args.partners, args.seed, args.config,
+             progress=not args.quiet)
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="run the main job on embedded defaults")
+    p = sub.add_parser("demo", help="run the main job: quick avateering + handover Monte Carlo")
+    p.add_argument("--out", default="jaxtele_demo", help="folder for the plots and JSON")
+    p.add_argument("--users", type=int, default=4, help="avateering users (x 5 techniques)")
+    p.add_argument("--tries", type=int, default=1, help="tries per technique and user")
+    p.add_argument("--partners", type=int, default=1, help="handover partners (x 3 postures x 7)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", default=None, help="tuned config ('default' = embedded defaults)")
+    p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd)

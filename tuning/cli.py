@@ -39,9 +39,10 @@ def _pos_int(name):
 
 
 def _cmd_evaluate(args) -> int:
-    from jaxtele.tuning import configs, report
+    from jaxtele.tuning import _cache, configs, report
     from jaxtele.tuning.studies import avateering_study, handover_study
 
+    _cache.enable()
     if args.study not in STUDIES:
         raise UnknownNameError(f"--study: unknown study {args.study!r}; expected one of {STUDIES}")
     cfg = configs.load(args.config)
