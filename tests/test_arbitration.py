@@ -33,6 +33,9 @@ FACE_Y = 0.058
 X_MIN, X_MAX = 0.08, 0.24
 
 
+_ray = jax.jit(ar.ray_faces, static_argnames="soft")
+
+
 def faces(dtype=None):
     c = jnp.asarray(PLANK_CENTER, dtype)
     return ar.plank_faces(c, jnp.zeros((), c.dtype), jnp.asarray(PLANK_SIZE, c.dtype))
@@ -193,7 +196,7 @@ def test_ray_hits_match_mujoco_mj_ray(x64):
         dvec = aim - o
         geomid = np.zeros(1, np.int32)
         dist = mujoco.mj_ray(m, d, o, dvec / np.linalg.norm(dvec), None, 1, -1, geomid)
-        h = ar.ray_faces(jnp.asarray(o), jnp.asarray(dvec), f, P)
+        h = _ray(jnp.asarray(o), jnp.asarray(dvec), f, P)
         if dist < 0:
             continue
         n_hit += 1
@@ -208,12 +211,12 @@ def test_grazing_ray_acquires_the_closest_face_point(x64):
     """A forearm ray parallel to the side face, 1 cm outside it: the seed's 'or the closest point'."""
     P = ar.default_agent_params()
     o = np.array([0.05, -0.068, -0.11])
-    h = ar.ray_faces(jnp.asarray(o), jnp.array([1.0, 0.0, 0.0]), faces(jnp.float64), P)
+    h = _ray(jnp.asarray(o), jnp.array([1.0, 0.0, 0.0]), faces(jnp.float64), P)
     assert float(h.hit) == 1.0
     np.testing.assert_allclose(float(h.dist), 0.01, atol=1e-9)
     assert abs(float(h.point[1]) + FACE_Y) < 1e-12           # on the face plane
     assert X_MIN + 0.01 - 1e-9 <= float(h.point[0]) <= X_MIN + 0.02  # nearest part, inset 1 cm
-    far = ar.ray_faces(jnp.array([0.05, -0.12, -0.11]), jnp.array([1.0, 0.0, 0.0]),
+    far = _ray(jnp.array([0.05, -0.12, -0.11]), jnp.array([1.0, 0.0, 0.0]),
                        faces(jnp.float64), P)
     assert float(far.hit) == 0.0                              # 6.2 cm away: beyond the margin
 
@@ -347,27 +350,29 @@ def test_one_dof_user_keeps_roll_and_roll_away_deactivates(q_near):
 
 
 def test_two_dof_converges_in_plane_while_user_holds_roll_and_elbow():
+    """2-DOF: the goal is acquired and frozen at activation; the user then holds θ3, θ5 that reach
+    it (the object plane constrains the lateral coordinate) with the pitch off; the agent's
+    frame-by-frame CCD brings θ1, hence the pad, onto the goal within N frames."""
     P = ar.default_agent_params()
-    q_star = mj_ik(np.array([0.15, -FACE_Y - 0.004, -0.105]), seed=q_grasp())
-    q_user = q_star + np.array([-0.12, 0.0, 0.0])            # user's pitch off, θ3/θ5 on target
-    seq = [both(q_user)] * 30
+    q_a = mj_ik(np.array([0.12, -FACE_Y - 0.012, -0.10]), seed=q_grasp())
+    _, info0, _ = closed_loop("TWO_DOF", [both(q_a)], P, contact=False)
+    assert info0[0]["active"][0] == 1.0
+    goal = info0[0]["goal"][0]
+    target = goal + P.squeeze_m * np.array([0.0, 1.0, 0.0])    # pushed into the face
+    q_star = mj_ik(target, seed=q_a)                           # SciPy on MuJoCo FK
+    q_user = np.array([q_a[0], q_star[1], q_star[2]])          # user: roll/elbow right, pitch off
+    assert abs(q_user[0] - q_star[0]) > 0.05
+    seq = [both(q_a)] + [both(q_user)] * 30
     qs, infos, _ = closed_loop("TWO_DOF", seq, P, contact=False)
-    assert infos[0]["active"][0] == 1.0
-    goal = infos[0]["goal"][0]
-    # θ3, θ5 are the user's on every tick; only θ1 changes
-    np.testing.assert_allclose(qs[:, 0, 1:], np.broadcast_to(q_user[1:], (30, 2)), atol=1e-6)
-    # brute-force optimum of θ1 (MuJoCo FK) for the user's θ3, θ5 and the acquired goal
-    grid = np.linspace(q_user[0] - 0.6, q_user[0] + 0.6, 2401)
-    dist = [np.linalg.norm(mj_ee(both(np.array([t, q_user[1], q_user[2]])))[0]
-                           - (goal + P.squeeze_m * np.array([0, 1.0, 0]))) for t in grid]
-    th_best = grid[int(np.argmin(dist))]
-    # within N = 10 frames (rate limit 2 rad/s * dt) it sits at the optimum
-    k_conv = next(k for k in range(30) if abs(qs[k, 0, 0] - th_best) < 1e-3)
+    assert min(i["active"][0] for i in infos) == 1.0
+    np.testing.assert_allclose(infos[-1]["goal"][0], goal, atol=1e-7)   # frozen goal
+    # θ3, θ5 are the user's on every tick after the first; only θ1 is the agent's
+    np.testing.assert_allclose(qs[1:, 0, 1:], np.broadcast_to(q_user[1:], (30, 2)), atol=1e-6)
+    # within N = 10 frames θ1 reaches the MuJoCo/SciPy solution and the pad the goal
+    k_conv = next(k for k in range(31) if abs(qs[k, 0, 0] - q_star[0]) < 2e-3)
     assert k_conv <= 10
-    np.testing.assert_allclose(qs[-1, 0, 0], th_best, atol=1e-3)
-    p_end = mj_ee(qs[-1])[0]
-    assert abs(p_end[1] - mj_ee(both(q_user))[0, 1]) < 1e-9 + 1e-6   # lateral: the user's
-    assert np.linalg.norm((p_end - goal)[[0, 2]]) < 0.01              # in-plane: at the goal
+    np.testing.assert_allclose(qs[-1, 0, 0], q_star[0], atol=1e-3)
+    assert np.linalg.norm(mj_ee(qs[-1])[0] - target) < 1e-3
 
 
 # --------------------------------------------------------------------------- Axiom 4: lock, release
@@ -376,7 +381,7 @@ def test_two_dof_converges_in_plane_while_user_holds_roll_and_elbow():
 def _grasp_then_transport(technique="NO_DOF"):
     P = ar.default_agent_params()
     qg = q_grasp()
-    q_out = mj_ik(np.array([0.15, -FACE_Y - 0.03, -0.105]), seed=qg)
+    q_out = mj_ik(np.array([0.15, -FACE_Y - 0.02, -0.11]), seed=qg)
     approach = [q_out] * 25
     rng = np.random.default_rng(3)
     lift = [q_out + np.array([0.008 * k, 0.0, 0.0]) for k in range(1, 31)]
@@ -406,14 +411,20 @@ def test_grasp_lock_holds_through_transport_with_drift_and_releases_on_gesture()
     assert locked[k_lock:n0 + len(one_arm)].min() == 1.0
     released = np.array([i["released"] for i in infos])
     assert released[:n0 + len(one_arm)].max() == 0.0
-    # the pads stay on their grasp points laterally (squeeze held) despite the user's drift
-    ee = np.stack([mj_ee(q) for q in qs[k_lock + 3:n0 + len(one_arm)]])
-    assert np.abs(ee[:, 0, 1] + FACE_Y + P.squeeze_m).max() < 2e-3
-    assert np.abs(ee[:, 1, 1] - FACE_Y - P.squeeze_m).max() < 2e-3
-    ee_user = np.stack([mj_ee(q) for q in full[k_lock + 3:n0]])
-    assert np.abs(ee_user[:, 0, 1] + FACE_Y).max() > 0.02      # the user's hand wandered > 2 cm
+    # the pads stay on their grasp points on the plank despite the user's drift: the pad-to-pad
+    # vector (the squeeze) is held while the pair moves with the user's common-mode motion
+    k0 = 25                                                    # lift starts
+    ee = np.stack([mj_ee(q) for q in qs[k0:n0 + len(one_arm)]])
+    sep = ee[:, 1] - ee[:, 0]
+    width = 2.0 * (FACE_Y - float(P.squeeze_m))
+    dev = np.linalg.norm(sep - np.array([0.0, width, 0.0]), axis=1)
+    # joint-space interpolation transients when the target jumps (one-arm spread): < 4.5 mm
+    assert dev.max() < 4.5e-3 and np.median(dev) < 5e-4
+    ee_user = np.stack([mj_ee(q) for q in full[k0:n0]])
+    sep_user = ee_user[:, 1, 1] - ee_user[:, 0, 1]
+    assert np.abs(sep_user - width).max() > 0.03               # the user's hands opened > 3 cm
     # the lift (common mode) is carried: both pads rose with the user's hands
-    rise = mj_ee(qs[n0 - 1])[:, 2] - mj_ee(qs[k_lock + 3])[:, 2]
+    rise = mj_ee(qs[n0 - 1])[:, 2] - mj_ee(qs[k0])[:, 2]
     assert rise.min() > 0.02
     # walking gesture while carrying
     assert infos[n0 - 1]["base_cmd"][0] > 0.0
@@ -552,8 +563,8 @@ def test_static_technique_matches_traced_and_never_retraces():
     o = ar.make_obs(q + 0.01, q, faces())
     step = ar.make_agent_step("ONE_DOF")
     s1, q1, i1 = step(P, s, o)
-    s2, q2, i2 = step(P._replace(radius_m=jnp.asarray(0.03)), s1,
-                      o._replace(q_user=o.q_user + 0.01, dt=jnp.asarray(0.02)))
+    s2, q2, i2 = step(P._replace(radius_m=jnp.float32(0.03)), s1,
+                      o._replace(q_user=o.q_user + 0.01, dt=jnp.float32(0.02)))
     s3, q3, i3 = step(P, s2, o._replace(contact=jnp.ones(2)))
     assert step._cache_size() == 1                            # new values: no retrace
     # the static-technique program and the traced-technique program agree

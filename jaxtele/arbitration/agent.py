@@ -33,14 +33,17 @@ positions in the torso/world frame in metres (see :mod:`jaxtele.arbitration.geom
      leaving the locality before contact deactivates it.
 6. *After contact (Axiom 4)*: contact while active marks the arm *touched*; the agent then drives
    all joints to hold the pad on its grasp point (``goal - squeeze_m · n``). When both arms are
-   touched the grasp is *locked*: the grasp targets follow the common-mode (mean over both arms)
-   displacement of the user's commanded hand positions since the lock, so the user lifts and
-   carries the plank while differential drift (which would open the grasp) is rejected.
+   touched the grasp is *locked*: the grasp targets follow the common-mode displacement of the
+   user's commanded hand positions since the lock — per component the motion both hands agree on,
+   ``minmod(d_r, d_l) = ½(sign d_r + sign d_l) min(|d_r|, |d_l|)`` — minus its component along the
+   squeeze axis (pad to pad). The user lifts and carries the plank; drift of one hand, or drift
+   that would open or slide the grasp, is rejected.
 7. *Release*: the release gesture (:func:`jaxtele.retarget.gestures`: both user arms abducted
    beyond ``release_roll_rad`` for ``release_hold_s``) unlocks; the arms then recalibrate to user
    space with the rate-limited blend ``q_cmd = (1 - r) q_user + r q_hold``, ``r`` falling by
    ``recal_rate_1_s · dt`` per tick from 1 (Fig. 4). The same blend follows a 1-/2-DOF deactivation.
-   After a release the arm is disarmed until its end effector leaves the locality.
+   After a release the arm is disarmed until the recalibration has finished and its end effector
+   is out of the locality (the agent does not grab the plank again as the arms open).
 8. *Authority*: ``a = active + (1 - active) r``; ``q_cmd = q_user + active (q_agent - q_user) +
    (1 - active) r (q_hold - q_user)`` (policy blending, DESIGN.md). In soft mode every flag is a
    number in [0, 1] and the same formulas apply (products = AND, ``a + (1 - a) b`` = OR), so the
@@ -414,7 +417,12 @@ def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
     act3 = act[:, None]
     # targets: grasp point (goal pushed into the face) or the locked transport targets
     p_grasp = goal - P.squeeze_m * g_n
-    disp = jnp.mean(p_user - S.p_user_lock, axis=0)               # (3,) common mode
+    d_user = p_user - S.p_user_lock                                 # (2, 3)
+    disp = 0.5 * (jnp.sign(d_user[0]) + jnp.sign(d_user[1])) * jnp.minimum(
+        jnp.abs(d_user[0]), jnp.abs(d_user[1]))                    # (3,) minmod common mode
+    axis = S.p_lock[1] - S.p_lock[0]                                # squeeze axis (pad to pad)
+    axis = axis / jnp.maximum(safe_norm(axis), 1e-6)
+    disp = disp - (disp @ axis) * axis                              # drift along it rejected
     p_tgt = tch3 * (S.p_lock + lck * disp[None, :]) + (1.0 - tch3) * p_grasp
     # 5. IK toward the target: DLS (masked by technique; all joints once touched), CCD (2-DOF)
     if skip_ik:
@@ -449,7 +457,6 @@ def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
     touched_n = touched1 * keep
     locked_n = locked1 * keep
     off_all = jnp.clip(off_ev + act * released, 0.0, 1.0)          # (2,)
-    armed_n = (S.armed + (1.0 - S.armed) * (1.0 - loc)) * keep
 
     # agent command: rate-limited interpolation toward the solution, technique's joints only
     base = act3 * S.q_agent + (1.0 - act3) * S.q_cmd
@@ -464,6 +471,9 @@ def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
     # recalibration after release / deactivation
     recal1 = jnp.maximum(S.recal - P.recal_rate_1_s * dt, 0.0)
     recal_n = recal1 + (1.0 - recal1) * off_all
+    # re-armed once the end effector is out of the locality and the recalibration has finished
+    rearm = (1.0 - loc) * gate(1e-3 - recal_n, P.temp_contact, soft)
+    armed_n = (S.armed + (1.0 - S.armed) * rearm) * keep
     q_hold_n = S.q_hold + off_all[:, None] * (q_c - S.q_hold)
     p_lock_n = S.p_lock + touch_ev[:, None] * (p_grasp - S.p_lock)
     p_user_lock_n = S.p_user_lock + lock_ev * (p_user - S.p_user_lock)
