@@ -33,8 +33,9 @@ import jax.numpy as jnp
 
 from jaxtele._validate import check_finite, check_shape
 from jaxtele.errors import RangeError
+from jaxtele.ik._fk import frames as _joint_frames
 from jaxtele.ik.dls import IKResult
-from jaxtele.kinematics.chain import HINGE, Chain, _joint_frames
+from jaxtele.kinematics.chain import HINGE, Chain
 
 _TWO_PI = 2.0 * jnp.pi
 
@@ -187,10 +188,11 @@ def _in_plane_step(chain, q, i, t, nh, n_grid, newton_iters):
     for _ in range(newton_iters):
         f, df, d2f = _trig2(phi, coef)
         step = jnp.where(d2f > 0, -df / jnp.where(d2f > 0, d2f, 1.0), 0.0)
-        cand = jnp.clip(phi + step, a_lo, a_hi)
+        # a full turn is a circle: no clipping there (the optimum may straddle ±π)
+        cand = jnp.where(span_ok, jnp.clip(phi + step, a_lo, a_hi), phi + step)
         fc, _, _ = _trig2(cand, coef)
         phi = jnp.where(fc < f, cand, phi)
-    return q.at[i].set(jnp.clip(q[i] + phi, lo, hi))
+    return q.at[i].set(_best_in_limits(q[i], _wrap(phi), lo, hi))
 
 
 def ccd_solve(chain: Chain, q0, target_pos, joints: Sequence[int] | None = None, sweeps: int = 50,

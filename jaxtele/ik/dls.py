@@ -49,9 +49,10 @@ import numpy as np
 
 from jaxtele._validate import check_finite, check_positive, check_shape, is_tracer
 from jaxtele.errors import RangeError
+from jaxtele.ik._fk import fk_jac
 from jaxtele.ik.linalg import spd_solve
 from jaxtele.kinematics import so3
-from jaxtele.kinematics.chain import Chain, _joint_frames
+from jaxtele.kinematics.chain import Chain
 
 DAMPING = 1e-3
 MAX_STEP = 0.5
@@ -89,22 +90,9 @@ class _State(NamedTuple):
     done: jax.Array        # () bool
 
 
-def _ee_and_jacobian(chain: Chain, q):
-    anchors, axes, p, R = _joint_frames(chain, q)
-    cols_lin, cols_ang = [], []
-    for i, jt in enumerate(chain.joint_types):
-        if jt == "hinge":
-            cols_lin.append(jnp.cross(axes[i], p - anchors[i]))
-            cols_ang.append(axes[i])
-        else:
-            cols_lin.append(axes[i])
-            cols_ang.append(jnp.zeros_like(axes[i]))
-    return p, R, jnp.stack(cols_lin, axis=1), jnp.stack(cols_ang, axis=1)
-
-
 def _residual(chain, q, target_pos, target_rot, mask, rot_weight):
     """Task error e (m,), masked Jacobian J (m, n), position and rotation error norms."""
-    p, R, Jl, Ja = _ee_and_jacobian(chain, q)
+    p, R, Jl, Ja = fk_jac(chain, q)
     e_p = target_pos - p
     err = jnp.sqrt(jnp.dot(e_p, e_p))
     maskf = mask.astype(q.dtype)[None, :]
@@ -127,9 +115,13 @@ def dls_step(chain: Chain, q, e, J, damping=DAMPING, max_step=MAX_STEP, lm_weigh
     g = J.T @ e
     out = ((q <= chain.lower) & (g < 0)) | ((q >= chain.upper) & (g > 0))
     J = J * (~out).astype(J.dtype)[None, :]
-    lam2 = jnp.asarray(damping, q.dtype) ** 2 + (LM_WEIGHT if lm_weight is None else lm_weight) * 0.5 * jnp.dot(e, e)
-    G = J @ J.T + lam2 * jnp.eye(m, dtype=q.dtype)
-    dq = J.T @ spd_solve(G, e)
+    w = LM_WEIGHT if lm_weight is None else lm_weight
+    lam2 = jnp.asarray(damping, q.dtype) ** 2 + w * 0.5 * jnp.dot(e, e)
+    n = J.shape[1]
+    if m <= n:   # Jᵀ (J Jᵀ + λ² I_m)⁻¹ e
+        dq = J.T @ spd_solve(J @ J.T + lam2 * jnp.eye(m, dtype=q.dtype), e)
+    else:        # the same step as (Jᵀ J + λ² I_n)⁻¹ Jᵀ e (smaller system)
+        dq = spd_solve(J.T @ J + lam2 * jnp.eye(n, dtype=q.dtype), J.T @ e)
     big = jnp.max(jnp.abs(dq))
     scale = jnp.minimum(1.0, max_step / jnp.where(big > 0, big, 1.0))
     return jnp.clip(q + scale * dq, chain.lower, chain.upper)
@@ -161,7 +153,7 @@ def dls_solve(chain: Chain, q0, target_pos, target_rot=None, free_mask=None, *,
     mask = jnp.ones((n,), bool) if free_mask is None else jnp.asarray(free_mask, bool)
     full = target_rot is not None
 
-    valid = jnp.all(jnp.isfinite(target_pos)) & jnp.any(mask)
+    valid = jnp.all(jnp.isfinite(target_pos)) & jnp.all(jnp.isfinite(q0)) & jnp.any(mask)
     q0_ok = jnp.where(jnp.isfinite(q0), q0, jnp.asarray(chain.qpos0, dtype))
     q0c = jnp.clip(q0_ok, chain.lower, chain.upper)
     tp = jnp.where(jnp.isfinite(target_pos), target_pos, 0.0)
@@ -287,6 +279,10 @@ def dls_ik(chain: Chain, q0, target_pos, target_rot=None, free_mask=None, max_it
         raise RangeError(f"max_iters must be >= 1, got {max_iters}")
     if int(restarts) < 0:
         raise RangeError(f"restarts must be >= 0, got {restarts}")
+    if free_mask is None:  # one compiled kernel for masked and unmasked calls
+        free_mask = np.ones((n,), bool)
+    if key is None:
+        key = jax.random.PRNGKey(0)
     return _dls_jit(chain, q0, target_pos, target_rot, free_mask, int(max_iters), tol, rot_tol,
                     bool(early_exit), int(restarts), key, damping, max_step, rot_weight)
 

@@ -145,11 +145,12 @@ def handover_joint_velocity(chain, q, x_dmp, v_dmp, R_tgt, w_tgt, K_pos, K_rot, 
 
     Returns q̇ (n,) for the chain at q. Pure; jit/vmap/grad-able.
     """
-    from jaxtele.kinematics import fk_jacobian
+    from jaxtele.ik._fk import fk_jac
 
-    p, R, J = fk_jacobian(chain, q)
+    dtype = jnp.result_type(q, chain.pre_pos, float)
+    p, R, J_lin, J_rot = fk_jac(chain, jnp.asarray(q, dtype))
     v_des, w_des = drift_corrected_setpoints(x_dmp, v_dmp, p, R_tgt, w_tgt, R, K_pos, K_rot)
-    return prioritized_ik(J[:3], J[3:], v_des, w_des, damping=damping)
+    return prioritized_ik(J_lin, J_rot, v_des, w_des, damping=damping)
 
 
 __all__ = ["drift_corrected_setpoints", "handover_joint_velocity", "prioritized_ik", "task_stack"]
