@@ -250,9 +250,9 @@ def _markdown(res, rows):
         f"* Control tick: {j['tick_jit_us']:.0f} us per jitted `step` call on this loaded CPU; "
         f"a jitted no-op with the same arguments costs {j['tick_dispatch_floor_us']:.0f} us here, "
         f"and the tick's arithmetic inside a scan costs {j['tick_compute_in_scan_us']:.1f} us: the "
-        "tick is JAX dispatch-bound. Scaled by the contention factor the call would take "
-        f"~{j['tick_jit_us'] / m['slowdown_vs_anchor']:.0f} us on a quiet core (estimate, not "
-        "measured); the < 20 us target could not be verified on this shared machine.",
+        "tick is JAX dispatch-bound (Python -> XLA call with 19 array arguments), not compute-bound. "
+        "The < 20 us target could not be verified on this shared machine (timings here swing 2x "
+        "between runs); re-measure on a quiet core.",
         "",
     ]
     return "\n".join(lines)
