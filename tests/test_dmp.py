@@ -518,3 +518,27 @@ def test_bad_input_typed_errors():
     with pytest.raises(RangeError, match="fit"):
         dmp.fit_gradient(p, np.zeros((20, 3)), 0.01, fit=("alpha",))
     assert issubclass(RangeError, jt.JaxteleError)
+
+
+def test_goal_velocity_filters():
+    dt, v = 0.01, np.array([0.3, -0.2])
+    t = np.arange(50) * dt
+    ramp = jnp.asarray(np.outer(t, v) + 0.1 * np.outer(t ** 2, [1.0, 0.0]), jnp.float32)
+    # central differences are exact for quadratics (second-order one-sided at the ends)
+    exact = np.outer(np.ones_like(t), v) + 0.2 * np.outer(t, [1.0, 0.0])
+    np.testing.assert_allclose(np.asarray(dmp.goal_velocity(ramp, dt)), exact, atol=1e-4)
+    # causal: backward difference + first-order low-pass, closed form on a pure ramp
+    lin = jnp.asarray(np.outer(t, v), jnp.float32)
+    tc = 0.03
+    a = dt / (tc + dt)
+    k = np.arange(50)
+    ref = np.outer(np.where(k == 0, 0.0, 1 - (1 - a) ** k), v)
+    got = np.asarray(dmp.goal_velocity(lin, dt, method="causal", tc=tc))
+    np.testing.assert_allclose(got, ref, atol=1e-4)
+    # norm clipping (a perception jump), NaN-safe at zero velocity
+    jump = np.zeros((10, 2), np.float32)
+    jump[5:, 0] = 0.2
+    clipped = np.asarray(dmp.goal_velocity(jnp.asarray(jump), dt, max_speed=1.5))
+    assert np.abs(clipped).max() == pytest.approx(1.5) and np.all(np.isfinite(clipped))
+    with pytest.raises(RangeError, match="method"):
+        dmp.goal_velocity(lin, dt, method="kalman")
