@@ -7,7 +7,6 @@ observable behaviour (exit code, one line on stderr, nothing left on disk).
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import os
@@ -36,14 +35,42 @@ from jaxtele.export.config import config_with_units
 REPO = Path(__file__).resolve().parents[1]
 
 
+_SHARED: dict = {}
+
+
+def shared_bundle_dir(tmp_path_factory) -> Path:
+    """One bundle per test session (also used by test_runtime.py), exported through the CLI from a
+    tuned-config file whose handover gains differ from the defaults."""
+    d = tmp_path_factory.getbasetemp() / "shared_bundle"
+    if not (d / "config.json").exists():
+        from jaxtele.cli import main
+
+        cfg = validate_config(default_config())
+        cfg["name"] = "test-tuned"
+        cfg["handover"]["K_pos"] = 4.0
+        cfg["avateering"]["technique"] = "ONE_DOF"
+        tuned = tmp_path_factory.getbasetemp() / "tuned.json"
+        tuned.write_text(json.dumps(config_with_units(cfg)))
+        assert main(["export", "--config", str(tuned), "--out", str(d)]) == 0
+    return d
+
+
+def shared_bundle(tmp_path_factory):
+    """The loaded shared bundle (compiled kernels are cached on it)."""
+    d = shared_bundle_dir(tmp_path_factory)
+    if str(d) not in _SHARED:
+        _SHARED[str(d)] = load_bundle(d)
+    return _SHARED[str(d)]
+
+
 @pytest.fixture(scope="module")
 def bundle_dir(tmp_path_factory):
-    return export_bundle(tmp_path_factory.mktemp("exp") / "bundle")
+    return shared_bundle_dir(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
-def bundle(bundle_dir):
-    return load_bundle(bundle_dir)
+def bundle(tmp_path_factory):
+    return shared_bundle(tmp_path_factory)
 
 
 def _copy(bundle_dir, tmp_path, name="b"):
@@ -126,8 +153,6 @@ def test_bundle_manifest_matches_files(bundle_dir):
     m = json.loads((bundle_dir / "config.json").read_text())
     assert m["format"] == "jaxtele-bundle" and m["schema_version"] == BUNDLE_SCHEMA
     assert m["versions"]["jax"] == jax.__version__
-    assert m["technique"] == m["config"]["avateering"]["technique"]["value"] if isinstance(
-        m["config"]["avateering"]["technique"], dict) else m["config"]["avateering"]["technique"]
     names = {"avateering_init", "avateering_tick", "handover_init", "handover_tick"}
     assert set(m["kernels"]) == names
     for ent in m["kernels"].values():
@@ -145,8 +170,9 @@ def test_bundle_manifest_matches_files(bundle_dir):
     assert sig["[1]['skeleton']"] == [15, 3] and sig["[1]['confidence']"] == [15]
     sig = {e["path"]: e["shape"] for e in m["kernels"]["handover_tick"]["inputs"]}
     assert sig["[1]['target']"] == [3] and sig["[0]['q']"] == [7]
-    # nothing else left next to the bundle (atomic rename from a temp folder)
-    assert [p.name for p in bundle_dir.parent.iterdir()] == ["bundle"]
+    # the tuned file's values were baked in; nothing else left next to the bundle (atomic rename)
+    assert m["config"]["handover"]["K_pos"]["value"] == 4.0 and m["technique"] == "ONE_DOF"
+    assert not [p.name for p in bundle_dir.parent.iterdir() if p.name.startswith(".")]
 
 
 def _random_handover_inputs(rng, n, init, hp_lower, hp_upper):
@@ -305,23 +331,15 @@ def test_cli_errors_are_one_line(bundle_dir, tmp_path):
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and what in lines[0] and "Traceback" not in r.stderr
         assert not stats.exists() and not log.exists()
-    r = _cli("export", "--check", str(bundle_dir))
-    assert r.returncode == 0 and "ok" in r.stdout
-    r = _cli("export", "--config", str(tmp_path / "missing.json"), "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "x").exists()
 
 
-def test_cli_export_with_tuned_config(tmp_path, bundle):
-    """`jaxtele export --config FILE --out DIR` bakes the file's parameters into the kernels."""
+
+def test_cli_export_check_and_errors(bundle_dir, tmp_path, capsys):
     from jaxtele.cli import main
 
-    cfg = copy.deepcopy(bundle.config)
-    cfg["handover"]["K_pos"] = 0.0
-    cfg["handover"]["goal_offset_m"] = [0.0, 0.0, 0.0]
-    path = tmp_path / "tuned.json"
-    path.write_text(json.dumps(config_with_units(cfg)))
-    assert main(["export", "--config", str(path), "--out", str(tmp_path / "b")]) == 0
-    b2 = load_bundle(tmp_path / "b")
-    assert b2.config["handover"]["K_pos"] == 0.0
-    assert b2.manifest["content_hash"] != bundle.manifest["content_hash"]
+    assert main(["export", "--check", str(bundle_dir)]) == 0
+    assert "ok" in capsys.readouterr().out
+    assert main(["export", "--config", str(tmp_path / "missing.json"), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not exist" in err[0]
+    assert not (tmp_path / "x").exists()

@@ -48,6 +48,8 @@ BUNDLE_SCHEMA = 1
 FORMAT = "jaxtele-bundle"
 KERNEL_NAMES = ("avateering_init", "avateering_tick", "handover_init", "handover_tick")
 _EXT = ".jaxexport"
+#: process-wide cache: (artifact sha256, backend) -> compiled executable (same bytes, same code)
+_EXECUTABLES: dict = {}
 
 
 def _canonical(obj) -> bytes:
@@ -213,8 +215,11 @@ class Bundle:
             if name not in self.exported:
                 raise BundleError(f"bundle {str(self.path)!r} has no kernel {name!r}")
             if name not in self._compiled:
-                exp = self.exported[name]
-                self._compiled[name] = jax.jit(exp.call).lower(*self.example_args(name)).compile()
+                key = (self.manifest["kernels"][name]["sha256"], jax.default_backend())
+                if key not in _EXECUTABLES:
+                    exp = self.exported[name]
+                    _EXECUTABLES[key] = jax.jit(exp.call).lower(*self.example_args(name)).compile()
+                self._compiled[name] = _EXECUTABLES[key]
         return {n: self._compiled[n] for n in names}
 
     def kernel(self, name: str) -> Callable:

@@ -16,7 +16,7 @@ import numpy as np
 
 
 class JerkLimiter:
-    """Jerk-limited tracking of joint set-points with ruckig (position interface, per-DOF).
+    """Jerk-limited joint motion with ruckig (per-DOF, ``Synchronization.No``).
 
     Args:
       q0: (n,) initial position (at rest).
@@ -24,13 +24,26 @@ class JerkLimiter:
       v_max, a_max, j_max: (n,) limits (rad/s, rad/s², rad/s³).
       lower, upper: (n,) position limits (rad).
 
-    ``step(q_target, v_target)`` returns the next ``(q, qdot, qddot)``. Each DOF is planned
-    independently (``Synchronization.No``: robust and ~10 µs for 7 DOF). If ruckig rejects an
-    input, the step falls back to a velocity-limited move and ``errors`` is incremented.
+    Two interfaces, as in seed 2's FRI interpolator:
+
+    * ``step_velocity(v_target)`` — the IK's joint-velocity set-point (eq. (14)) is reached
+      jerk-limited and integrated into the position (the drift correction of eqs. (8)-(9)
+      closes the loop on the integrated position). Toward a position limit the set-point is
+      capped by the braking envelope ``sqrt(2 a_max d)``.
+    * ``step(q_target)`` — rest-to-rest joint-space motion (return to rest, storage poses).
+
+    Each returns the next ``(q, qdot, qddot)``. If ruckig rejects an input, the step falls back
+    to a velocity-limited move and ``errors`` is incremented.
     """
 
     def __init__(self, q0, dt, v_max, a_max, j_max, lower, upper):
-        from ruckig import InputParameter, OutputParameter, Ruckig, Synchronization
+        from ruckig import (
+            ControlInterface,
+            InputParameter,
+            OutputParameter,
+            Ruckig,
+            Synchronization,
+        )
 
         n = len(q0)
         self.n, self.dt = n, float(dt)
@@ -39,6 +52,7 @@ class JerkLimiter:
         self.j_max = np.asarray(j_max, float)
         self.lower = np.asarray(lower, float)
         self.upper = np.asarray(upper, float)
+        self._CI = ControlInterface
         self._otg = Ruckig(n, self.dt)
         self._inp = InputParameter(n)
         self._out = OutputParameter(n)
@@ -46,8 +60,6 @@ class JerkLimiter:
         self._inp.max_velocity = self.v_max.tolist()
         self._inp.max_acceleration = self.a_max.tolist()
         self._inp.max_jerk = self.j_max.tolist()
-        self._inp.min_position = self.lower.tolist()
-        self._inp.max_position = self.upper.tolist()
         self.errors = 0
         self.reset(q0)
 
@@ -59,22 +71,19 @@ class JerkLimiter:
         self._inp.current_position = self.q.tolist()
         self._inp.current_velocity = self.qd.tolist()
         self._inp.current_acceleration = self.qdd.tolist()
+        self._inp.target_position = self.q.tolist()
         self._inp.target_velocity = z
         self._inp.target_acceleration = z
 
-    def step(self, q_target, v_target=None):
-        """Advance one period toward ``q_target`` (arriving with velocity ``v_target``)."""
+    def _update(self, fallback_q):
         from ruckig import RuckigError
 
-        qt = np.clip(np.asarray(q_target, float), self.lower, self.upper)
-        vt = np.zeros(self.n) if v_target is None else \
-            np.clip(np.asarray(v_target, float), -0.95 * self.v_max, 0.95 * self.v_max)
-        # no arrival velocity pointing out of the limits close to them
-        near = ((qt - self.lower) < 0.05) & (vt < 0) | ((self.upper - qt) < 0.05) & (vt > 0)
-        vt = np.where(near, 0.0, vt)
         inp = self._inp
-        inp.target_position = qt.tolist()
-        inp.target_velocity = vt.tolist()
+        # ruckig 0.19 can fail on 1e-15 residues of a finished motion: snap them to zero
+        cv, ca = np.asarray(inp.current_velocity), np.asarray(inp.current_acceleration)
+        if np.any((cv != 0) & (np.abs(cv) < 1e-9)) or np.any((ca != 0) & (np.abs(ca) < 1e-9)):
+            inp.current_velocity = np.where(np.abs(cv) < 1e-9, 0.0, cv).tolist()
+            inp.current_acceleration = np.where(np.abs(ca) < 1e-9, 0.0, ca).tolist()
         try:
             self._otg.update(inp, self._out)
             q = np.asarray(self._out.new_position, float)
@@ -85,17 +94,50 @@ class JerkLimiter:
             self._out.pass_to_input(inp)
         except RuckigError:
             self.errors += 1
-            # fallback: decelerate-free velocity-limited step (keeps limits, not jerk)
-            step = np.clip(qt - self.q, -self.v_max * self.dt, self.v_max * self.dt)
-            q = self.q + step
-            qd = step / self.dt
-            qdd = (qd - self.qd) / self.dt
+            # acceleration- and velocity-limited step toward the fallback position
+            want = (fallback_q - self.q) / self.dt
+            qd = np.clip(np.clip(want, self.qd - self.a_max * self.dt, self.qd + self.a_max * self.dt),
+                         -self.v_max, self.v_max)
+            q = self.q + qd * self.dt
+            qdd = np.clip((qd - self.qd) / self.dt, -self.a_max, self.a_max)
             inp.current_position = q.tolist()
             inp.current_velocity = qd.tolist()
-            inp.current_acceleration = np.clip(qdd, -self.a_max, self.a_max).tolist()
-        q = np.clip(q, self.lower, self.upper)
-        self.q, self.qd, self.qdd = q, qd, qdd
-        return q, qd, qdd
+            inp.current_acceleration = qdd.tolist()
+        clipped = np.clip(q, self.lower, self.upper)
+        if np.any(clipped != q):  # hard stop at a limit (should not happen: braking envelope)
+            hit = clipped != q
+            qd = np.where(hit, 0.0, qd)
+            qdd = np.where(hit, 0.0, qdd)
+            inp.current_position = clipped.tolist()
+            inp.current_velocity = qd.tolist()
+            inp.current_acceleration = qdd.tolist()
+        self.q, self.qd, self.qdd = clipped, qd, qdd
+        return clipped, qd, qdd
+
+    def step(self, q_target):
+        """Advance one period of a rest-to-rest motion toward ``q_target`` (position interface)."""
+        qt = np.clip(np.asarray(q_target, float), self.lower, self.upper)
+        inp = self._inp
+        inp.control_interface = self._CI.Position
+        inp.target_position = qt.tolist()
+        inp.target_velocity = [0.0] * self.n
+        return self._update(qt)
+
+    def step_velocity(self, v_target):
+        """Advance one period toward the joint-velocity set-point ``v_target`` (velocity interface)."""
+        vt = np.clip(np.asarray(v_target, float), -self.v_max, self.v_max)
+        # braking envelope: never ask for more speed toward a limit than can be stopped in time
+        # (half the acceleration limit, minus the distance covered while the jerk-limited
+        # acceleration turns around: |v| 2 a / j, minus one step of margin)
+        lag = np.abs(self.qd) * 2.0 * self.a_max / self.j_max + self.v_max * self.dt
+        d_up = np.maximum(self.upper - self.q - lag, 0.0)
+        d_lo = np.maximum(self.q - self.lower - lag, 0.0)
+        vt = np.minimum(vt, np.sqrt(self.a_max * d_up))
+        vt = np.maximum(vt, -np.sqrt(self.a_max * d_lo))
+        inp = self._inp
+        inp.control_interface = self._CI.Velocity
+        inp.target_velocity = vt.tolist()
+        return self._update(self.q + vt * self.dt)
 
 
 class ServoInterpolator:

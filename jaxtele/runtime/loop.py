@@ -182,7 +182,8 @@ class HandoverController:
             gd = float(np.linalg.norm(x - g))
             self._info = {"w_g": float(kinfo["w_g"]), "err_pos": float(kinfo["err_pos"]),
                           "goal_dist": gd}
-            if self.auto_contact and float(kinfo["w_g"]) > 0.9 and gd < self.contact_m:
+            near = gd < self.contact_m and float(kinfo["err_pos"]) < self.contact_m
+            if self.auto_contact and float(kinfo["w_g"]) > 0.9 and near:
                 self.t_near = t if self.t_near is None else self.t_near
                 if t - self.t_near >= self.contact_s - 1e-9:
                     self._enter(t, "R2H_RELEASE" if st == "R2H_APPROACH" else "H2R_GRASP")
@@ -207,9 +208,10 @@ class HandoverController:
                 if t - self.t_sub >= GRIPPER_S - 1e-9:
                     self.has_object = closing
                     self._enter(t, "RETURN")
-        if q_t is None:
-            q_t = self.jl.q
-        q, qd, _ = self.jl.step(q_t, v_t)
+        if v_t is not None:
+            q, qd, _ = self.jl.step_velocity(v_t)
+        else:
+            q, qd, _ = self.jl.step(self.jl.q if q_t is None else q_t)
         cmd = {"q": q.tolist(), "qdot": qd.tolist(), "gripper": self.gripper}
         info = dict(self._info, authority=self._info["w_g"])
         return cmd, info
@@ -367,19 +369,22 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
                         break
                     except (ValueError, UnicodeDecodeError, OSError):
                         bad_events += 1
-            data_frames = [f for f in frames if f.data is not None]
-            use, held = None, None
-            if data_frames:
-                superseded += len(data_frames) - 1
-                newest = data_frames[-1]
-                held = guard.check(newest, t_k)
-                if held is None:
-                    use = newest.data
+            use, held = None, []
+            for f in frames:  # every frame is checked in arrival order; the newest good one is used
+                if f.data is None:
+                    continue
+                reason = guard.check(f, t_k)
+                if reason is not None:
+                    held.append(reason)
+                    continue
+                if use is not None:
+                    superseded += 1
+                use = f.data
             lost = guard.lost(t_k)
             cmd, info = controller.step(t_k, use, events, lost)
             vr = float(np.max(np.abs(np.asarray(cmd["qdot"]).reshape(-1)) / v_lim))
             max_vel_ratio = max(max_vel_ratio, vr)
-            rec = {"type": "tick", "k": k, "t": t_k, "frame": _frame_to_json(use), "held": held,
+            rec = {"type": "tick", "k": k, "t": t_k, "frame": _frame_to_json(use), "held": held or None,
                    "lost": bool(lost), "events": events, "state": controller.state,
                    "cmd": cmd, "info": info,
                    "lat_ms": round((clock() - t_wake) * 1e3, 4)}
@@ -504,18 +509,27 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
     for t, e in events:
         if e not in EVENTS:
             raise ConfigError(f"--event {t}:{e}: unknown event (known: {', '.join(EVENTS)})")
-    kernels = b.compile([f"{mode}_init", f"{mode}_tick"])
-    controller = make_controller(mode, kernels, cfg, rate_hz=rate_hz, auto_contact=auto_contact,
-                                 initial_state=initial_state)
-    kind = controller.kind
-    wd = cfg["watchdog"]
-    guard = FrameGuard(kind, **wd)
+    if mode == "handover" and abs(rate_hz - cfg["handover"]["control_rate_hz"]) > 1e-9:
+        raise ConfigError(f"--rate {rate_hz:g}: the handover kernel was exported for "
+                          f"{cfg['handover']['control_rate_hz']:g} Hz (its DMP step); re-export "
+                          "with another control_rate_hz")
+    for spec in sinks:
+        if spec.startswith("log:") and not Path(spec[4:]).parent.is_dir():
+            raise ConfigError(f"log file {spec[4:]!r}: folder does not exist")
+        if not (spec == "mujoco" or spec.startswith("log:") or spec.startswith("udp:")):
+            raise ConfigError(f"unknown sink {spec!r}; expected mujoco, udp:HOST:PORT or log:FILE")
+    kind = "hand" if mode == "handover" else "skeleton"
     src = open_source(source, kind, seed=seed, sensor_rate_hz=cfg["avateering"]["sensor_rate_hz"])
     opened = []
     ev_sock = None
     try:
         if event_port is not None:
             ev_sock = bind_udp("0.0.0.0", int(event_port), "event port")
+        kernels = b.compile([f"{mode}_init", f"{mode}_tick"])
+        controller = make_controller(mode, kernels, cfg, rate_hz=rate_hz, auto_contact=auto_contact,
+                                     initial_state=initial_state)
+        wd = cfg["watchdog"]
+        guard = FrameGuard(kind, **wd)
         # warm-up: every kernel once more through the controller path (first-call costs)
         _warm(kernels, b)
         header = {"bundle": str(b.path), "content_hash": b.manifest["content_hash"], "mode": mode,

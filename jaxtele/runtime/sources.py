@@ -392,7 +392,7 @@ class SyntheticSource(Source):
     """
 
     def __init__(self, kind: str, *, rate_hz: float = 30.0, seed: int = 0, reach_s: float = 1.5,
-                 cycle_s: float = 8.0, site=(0.80, 0.15, 0.70), rest=(1.1, -0.35, 0.45)):
+                 cycle_s: float = 8.0, site=(0.60, 0.15, 0.42), rest=(0.95, -0.30, 0.30)):
         self.kind = kind
         self.period = 1.0 / float(rate_hz)
         self.rng = np.random.default_rng(seed)
