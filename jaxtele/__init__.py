@@ -74,3 +74,16 @@ from jaxtele.retarget import (  # noqa: E402
 __all__ += ["TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "agent_step",
             "default_agent_params", "init_agent_state", "make_agent_step", "plank_faces",
             "technique_id", "NITE_JOINTS", "mirror_right_to_left", "pose_skeleton", "retarget"]
+
+from jaxtele.export import (  # noqa: E402
+    Bundle,
+    default_config,
+    export_bundle,
+    load_bundle,
+    load_config,
+    validate_config,
+)
+from jaxtele.runtime import replay_log, run_bundle  # noqa: E402
+
+__all__ += ["Bundle", "default_config", "export_bundle", "load_bundle", "load_config",
+            "validate_config", "replay_log", "run_bundle"]

@@ -16,6 +16,8 @@ from jaxtele.runtime.loop import (
 from jaxtele.runtime.sources import EVENTS, Frame, parse_frame, pose_skeleton, read_replay
 from jaxtele.runtime.watchdog import FrameGuard, TickStats
 
+run_bundle = run  # the name re-exported at the top level (``jt.run_bundle``)
+
 __all__ = ["EVENTS", "STATES", "TRANSITIONS", "AvateeringController", "Frame", "FrameGuard",
            "HandoverController", "JerkLimiter", "ServoInterpolator", "TickStats", "parse_frame",
-           "pose_skeleton", "read_replay", "replay_log", "run"]
+           "pose_skeleton", "read_replay", "replay_log", "run", "run_bundle"]
