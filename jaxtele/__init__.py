@@ -64,16 +64,15 @@ from jaxtele.arbitration import (  # noqa: E402
     plank_faces,
     technique_id,
 )
-from jaxtele.retarget import (  # noqa: E402
-    NITE_JOINTS,
+from jaxtele.retarget import (  # noqa: E402  (the function retarget stays in jaxtele.retarget:
+    NITE_JOINTS,                # a top-level name would shadow the subpackage)
     mirror_right_to_left,
     pose_skeleton,
-    retarget,
 )
 
 __all__ += ["TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "agent_step",
             "default_agent_params", "init_agent_state", "make_agent_step", "plank_faces",
-            "technique_id", "NITE_JOINTS", "mirror_right_to_left", "pose_skeleton", "retarget"]
+            "technique_id", "NITE_JOINTS", "mirror_right_to_left", "pose_skeleton"]
 
 from jaxtele.export import (  # noqa: E402
     Bundle,

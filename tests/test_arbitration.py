@@ -473,7 +473,7 @@ def random_sequences(key, n_seq, T):
     """Random observation sequences around the plank (user reaches, contacts, dropouts, lean)."""
     qg = jnp.asarray(q_grasp(), jnp.float32)
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
-    start = qg + jax.random.uniform(k1, (n_seq, 1, 3), minval=-0.3, maxval=0.3)
+    start = qg[None, None, :] + jax.random.uniform(k1, (n_seq, 1, 3), minval=-0.3, maxval=0.3)
     drift = jnp.cumsum(jax.random.normal(k2, (n_seq, T, 1, 3)) * 0.03, axis=1)
     q_user = start[:, None] + drift + jnp.zeros((1, 1, 2, 3))
     q_user = q_user.at[:, :, 1].add(jax.random.normal(k3, (n_seq, T, 3)) * 0.02)
