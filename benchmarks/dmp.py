@@ -110,6 +110,18 @@ def bench_jaxtele(batches, param_batch, quick):
         return (time.perf_counter() - t0) / n_calls
 
     out["tick_jit_us"] = 1e6 * min(ticks(dmp.step) for _ in range(5))
+    fp, fs = dmp.pack_params(p), dmp.pack_state(st)
+    jax.block_until_ready(dmp.step_packed(fp, fs, gj, gvj, dtj))
+
+    def ticks_packed():
+        s = fs
+        t0 = time.perf_counter()
+        for _ in range(n_calls):
+            s = dmp.step_packed(fp, s, gj, gvj, dtj)
+        jax.block_until_ready(s)
+        return (time.perf_counter() - t0) / n_calls
+
+    out["tick_packed_us"] = 1e6 * min(ticks_packed() for _ in range(5))
     # floor: a jitted function with the same arguments and outputs doing almost nothing
     floor = jax.jit(lambda p, s, g, gv, dt: s._replace(x=s.x + g * dt, v=s.v * p.K, t=s.t + dt,
                                                        s=s.s * p.alpha, x0=s.x0 * 1.0))
@@ -201,6 +213,7 @@ def main():
     rows += [
         ("jaxtele step tick, jitted call", f"{j['tick_jit_us']:.1f} us"),
         ("jaxtele step tick, AOT executable", f"{j['tick_aot_us']:.1f} us"),
+        ("jaxtele step_packed tick (5 flat args)", f"{j['tick_packed_us']:.1f} us"),
         ("jit dispatch floor (same args, no work)", f"{j['tick_dispatch_floor_us']:.1f} us"),
         ("tick compute inside a scan", f"{j['tick_compute_in_scan_us']:.2f} us"),
         ("jaxtele tick latency p50/p99 (AOT, synced)",
@@ -250,7 +263,8 @@ def _markdown(res, rows):
         f"* Control tick: {j['tick_jit_us']:.0f} us per jitted `step` call on this loaded CPU; "
         f"a jitted no-op with the same arguments costs {j['tick_dispatch_floor_us']:.0f} us here, "
         f"and the tick's arithmetic inside a scan costs {j['tick_compute_in_scan_us']:.1f} us: the "
-        "tick is JAX dispatch-bound (Python -> XLA call with 19 array arguments), not compute-bound. "
+        "tick is JAX dispatch-bound (Python -> XLA call with 19 array arguments), not compute-bound; "
+        f"`step_packed` (same kernel, 5 flat arguments) takes {j['tick_packed_us']:.0f} us. "
         "The < 20 us target could not be verified on this shared machine (timings here swing 2x "
         "between runs); re-measure on a quiet core.",
         "",

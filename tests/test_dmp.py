@@ -309,6 +309,26 @@ def test_step_loop_equals_hold_rollout_and_no_retrace(rng):
     assert TRACE_COUNTS["rollout"] == n1
 
 
+def test_step_packed_is_step(rng):
+    from jaxtele.dmp.handover import TRACE_COUNTS
+
+    p = dmp.handover_dmp(3, 10, weights=rng.normal(0, 5, (3, 10)))
+    st = dmp.init_state(p, jnp.array([0.1, 0.2, 0.3]))
+    fp, fs = dmp.pack_params(p), dmp.pack_state(st)
+    q = dmp.unpack_params(fp, 3)
+    assert all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(q, p, strict=True))
+    g, gv = jnp.array([0.5, 0.0, 0.2]), jnp.array([0.1, 0.0, 0.0])
+    for _ in range(30):
+        st = dmp.step(p, st, g, gv, 0.01)
+        fs = dmp.step_packed(fp, fs, g, gv, 0.01)
+    np.testing.assert_allclose(np.asarray(dmp.unpack_state(fs).x), np.asarray(st.x), atol=1e-6)
+    n = TRACE_COUNTS["step"]
+    dmp.step_packed(dmp.pack_params(p._replace(mu=jnp.asarray(0.3, jnp.float32))), fs, g, gv, 0.02)
+    assert TRACE_COUNTS["step"] == n
+    with pytest.raises(ShapeError):
+        dmp.unpack_state(jnp.zeros(7))
+
+
 def test_batching_over_goals_and_params(rng):
     p = dmp.handover_dmp(2, 8, weights=rng.normal(0, 5, (2, 8)))
     goals = rng.uniform(-0.5, 0.5, (4, 2)).astype(np.float32)

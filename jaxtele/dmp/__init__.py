@@ -8,6 +8,7 @@
 * :mod:`~jaxtele.dmp.fitting` — :func:`fit_weights_lstsq` (closed form) and :func:`fit_gradient`
   (optax through the rollout).
 * :mod:`~jaxtele.dmp.orientation` — the seed's orientation strategy :func:`handover_orientation`.
+* :mod:`~jaxtele.dmp.realtime` — :func:`step_packed`: the tick on flat arrays (cheaper dispatch).
 * :mod:`~jaxtele.dmp.demos` — :func:`min_jerk` synthetic reaches.
 * :mod:`~jaxtele.dmp.basis` — canonical system and Gaussian bases.
 
@@ -36,10 +37,12 @@ from jaxtele.dmp.handover import (
     velocity,
 )
 from jaxtele.dmp.orientation import handover_orientation, orientation_blend
+from jaxtele.dmp.realtime import pack_params, pack_state, step_packed, unpack_params, unpack_state
 
 __all__ = [
     "ClassicDMPParams", "DMPParams", "DMPState", "activations", "basis_centers_widths",
     "classic_dmp", "classic_rollout", "dmp_rollout", "fit_gradient", "fit_weights_lstsq",
     "forcing", "gate", "goal_velocity", "handover_dmp", "handover_orientation", "init_state",
-    "min_jerk", "orientation_blend", "phase", "rollout", "step", "validate_params", "velocity",
+    "min_jerk", "orientation_blend", "pack_params", "pack_state", "phase", "rollout", "step",
+    "step_packed", "unpack_params", "unpack_state", "validate_params", "velocity",
 ]
