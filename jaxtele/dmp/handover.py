@@ -274,7 +274,8 @@ def step(p: DMPParams, state: DMPState, goal, goal_vel, dt) -> DMPState:
       dt: tick length (s), traced (a new value does not retrace).
 
     Returns the state at ``t + dt``. No validation here (it runs in the real-time loop): validate
-    once with :func:`init_state`.
+    once with :func:`init_state`. The call is dominated by JAX's per-argument dispatch (19 leaves);
+    :func:`jaxtele.dmp.step_packed` runs the same kernel on flat arrays with 5.
     """
     TRACE_COUNTS["step"] += 1
     return _interval(p, state, goal, goal_vel, goal + goal_vel * dt, goal_vel, dt)
@@ -414,6 +415,8 @@ def rollout(p: DMPParams, x0, goal_traj, dt, goal_vel=None, return_state: bool =
 
     Returns ``xs`` (T, d) with ``xs[0] = x0`` and ``xs[k]`` the position at t_k
     (and the states when ``return_state``). Batch with ``jax.vmap`` over goals, starts or params.
+    Value checks (NaN, ranges) run on concrete inputs only: called inside ``jax.jit``/``vmap`` it
+    costs the bare kernel.
 
     >>> import jax.numpy as jnp
     >>> p = handover_dmp(1, 5)
