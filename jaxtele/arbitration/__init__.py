@@ -14,6 +14,7 @@ from jaxtele.arbitration.agent import (
     init_agent_state,
     make_agent_step,
     make_obs,
+    make_packed_step,
     rollout,
     scale_temperatures,
     technique_flags,
@@ -35,6 +36,7 @@ __all__ = [
     "IK_ITERS", "TECHNIQUES", "AgentParams", "AgentState", "Faces", "Obs", "RayHit", "TechniqueFlags", "agent_step",
     "agent_step_traced",
     "default_agent_params", "init_agent_state", "jit_field", "jit_gate", "jit_terms", "locality",
-    "locality_terms", "make_agent_step", "make_obs", "plank_faces", "ray_faces", "rollout",
+    "locality_terms", "make_agent_step", "make_obs", "make_packed_step", "plank_faces",
+    "ray_faces", "rollout",
     "scale_temperatures", "technique_flags", "technique_id",
 ]

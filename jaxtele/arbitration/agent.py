@@ -188,7 +188,7 @@ _DEFAULTS = dict(
     alpha_rad=0.6,             # ≈ 34° cone around the normal
     speed_threshold_m_s=0.03,
     release_roll_rad=0.9,      # ≈ 52°: both arms flung wide, far beyond grasp / transport poses
-    release_hold_s=0.3,
+    release_hold_s=0.28,       # 0.3 s would tie with 9 ticks at 30 Hz (hard vs soft gate)
     walk_lean_rad=0.15, walk_gain_m_s_rad=0.4, walk_max_m_s=0.08,
     turn_yaw_rad=0.25, turn_gain_1_s=1.2, turn_max_rad_s=0.6,
     interp_rate_rad_s=2.0,     # 0.2 rad in 0.1 s: blends with a user's reach
