@@ -33,8 +33,12 @@ def test_avateering_design_seed_size_and_unique_orders():
     d2 = designs.avateering_design(15, 5, seed=3)
     assert np.array_equal(d.technique, d2.technique)
     assert not np.array_equal(d.technique, designs.avateering_design(15, 5, seed=4).technique)
+    # more tries than orders: balanced use of every order
+    d3 = designs.avateering_design(3, 5, seed=0, techniques=("FREE", "NO_DOF"))
+    first = d3.technique[(d3.position % 2 == 0)].reshape(3, 5)
+    assert all(abs(int((r == 0).sum()) - int((r == 1).sum())) == 1 for r in first)
     with pytest.raises(RangeError):
-        designs.avateering_design(2, 121)
+        designs.avateering_design(0, 5)
 
 
 def test_handover_design_matches_seed_tables():
@@ -283,3 +287,60 @@ def test_cli_fit_gate_writes_checkpoints_and_config(tmp_path):
     cfg = load_config(cfg_out)
     assert cfg["handover"]["dmp"]["mu"] == pytest.approx(res["mu"], rel=1e-5)
     assert res["mu_s"] == pytest.approx(res["mu"] * cfg["handover"]["dmp"]["tau"], rel=1e-5)
+
+
+# ----------------------------------------------------------------------------- agent surrogate
+
+
+def test_soft_contact_against_hand_built_geometry():
+    """Right pad on the plank's -y face (plank_faces of the seed-1 plank): 1 cm inside -> ~1, on
+    the plane -> 1/2, 1 cm outside / beyond the face end / above the plank -> ~0."""
+    import jax.numpy as jnp
+    from jaxtele.tuning import agent_fit as af
+
+    from jaxtele.arbitration import plank_faces
+
+    f = plank_faces(jnp.asarray(af.PLANK_CENTER), jnp.zeros(()), jnp.asarray(af.PLANK_SIZE))
+    y_face = af.PLANK_CENTER[1] - af.PLANK_SIZE[1] / 2
+    p = lambda x, y, z: jnp.array([x, y, z])
+    i_right = int(np.argmin(np.asarray(f.normal)[:, 1]))
+    c = lambda q: float(af._soft_contact(q, f, i_right))
+    assert c(p(0.16, y_face + 0.01, -0.11)) > 0.99
+    assert c(p(0.16, y_face, -0.11)) == pytest.approx(0.5, abs=1e-3)
+    assert c(p(0.16, y_face - 0.01, -0.11)) < 0.01
+    assert c(p(0.16 + 0.08 + 0.022 + 0.01, y_face + 0.01, -0.11)) < 0.01   # beyond the end + pad
+    assert c(p(0.16, y_face + 0.01, -0.11 + 0.012 + 0.025 + 0.01)) < 0.01  # above top + pad
+    assert c(p(0.16, y_face + 0.01, -0.11 + 0.012 + 0.025 - 0.01)) > 0.98  # pad overlaps the side
+
+
+def test_smoothmax_bounds():
+    import jax.numpy as jnp
+    from jaxtele.tuning import agent_fit as af
+
+    assert float(af._smoothmax(jnp.full((50,), 0.3))) == pytest.approx(0.3, abs=1e-5)
+    x = jnp.zeros(100).at[40].set(1.0)
+    v = float(af._smoothmax(x))
+    assert 0.8 < v <= 1.0  # one saturated tick out of 100 dominates
+    assert float(af._smoothmax(jnp.zeros(10))) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_evaluate_holdout_pairs_default_and_fitted():
+    from jaxtele.tuning import agent_fit as af
+
+    from jaxtele.arbitration import default_agent_params
+
+    def runner(seed, design, agent_params, n_users, user_seed, batch_size, progress):
+        rng = np.random.default_rng(user_seed)
+        p = np.where(design.technique == 0, 0.3, float(agent_params.radius_m) * 10.0)
+        grasp = rng.random(design.n) < p
+        out = studies.AvateeringOutcome(grasp, grasp, grasp.astype(np.int32), ("TIMEOUT", "SUCCESS"),
+                                        {})
+        return out
+
+    d = default_agent_params(radius_m=0.05)
+    f = default_agent_params(radius_m=0.09)
+    ev = af.evaluate_holdout("NO_DOF", f, d, n_users=15, tries=4, seed=3, runner=runner)
+    assert ev["default"]["grasp_rate"] == pytest.approx(0.5, abs=0.12)
+    assert ev["fitted"]["grasp_rate"] == pytest.approx(0.9, abs=0.08)
+    assert ev["grasp_gain"] > 0.2 and ev["paired_t"]["p"] < 0.01
+    assert ev["held_out_user_seed"] == 1_000_003

@@ -129,6 +129,8 @@ def surrogate_trial(params, technique: str, user, soft: bool = True):
     faces = plank_faces(jnp.asarray(PLANK_CENTER, dtype), jnp.zeros((), dtype),
                         jnp.asarray(PLANK_SIZE, dtype))
     beta = 1.0 - np.exp(-DT / SERVO_TAU_S)
+    i_right = jnp.argmin(faces.normal[:, 1])   # the -y side face (robot's right)
+    i_left = jnp.argmax(faces.normal[:, 1])
     q0 = q_user[0]
     st0 = init_agent_state(q0)
     c0 = jnp.zeros((2,), dtype)
@@ -140,8 +142,8 @@ def surrogate_trial(params, technique: str, user, soft: bool = True):
         st, qc, info = agent_step(params, technique, st, obs, soft=soft, mirror=True)
         qr = qr + beta * (qc - qr)
         p = _arms.arms_fk(qr)
-        cr = _soft_contact(p[0], faces, 3)
-        cl = _soft_contact(p[1], faces, 2)
+        cr = _soft_contact(p[0], faces, i_right)
+        cl = _soft_contact(p[1], faces, i_left)
         contact = jnp.stack([cr, cl])
         zbar = 0.5 * (p[0, 2] + p[1, 2])
         grasp = cr * cl * jax.nn.sigmoid((zbar - PLANK_CENTER[2] - LIFT_DZ) / T_Z)

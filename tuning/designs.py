@@ -4,8 +4,9 @@ Avateering (seed 1, §V-C): every user tries each of the five techniques (FREE =
 the control, plus the four agent techniques) ``tries`` times. "The order of techniques executed at
 each trial are randomized but ensured to be unique": the session of a user is ``tries`` rounds,
 each round a random permutation of the techniques, and no two rounds of a user share the same
-permutation (5! = 120 orders, so up to 120 tries are possible). The seed's size is 15 users × 5
-tries × 5 techniques = 375 trials.
+permutation (5! = 120 orders). With more tries than orders (few techniques, or a large-N study)
+every order is used equally often (± 1) instead. The seed's size is 15 users × 5 tries × 5
+techniques = 375 trials.
 
 Handover (seed 2, §IV-A.2): per partner and posture (engine bay, hydraulic lift, lying under car),
 5 *base* handovers first (medium speed ≈ ½ human speed, visual trigger), then in random order each
@@ -62,12 +63,16 @@ def avateering_design(n_users: int = 15, tries: int = 5, *, seed: int = 0,
     n_perm = 1
     for i in range(2, k + 1):
         n_perm *= i
-    if tries > n_perm:
-        raise RangeError(f"tries: at most {n_perm} unique orders of {k} techniques, got {tries}")
     rng = np.random.default_rng(seed)
     users, techs, attempts, pos = [], [], [], []
     for u in range(n_users):
-        if tries * 4 <= n_perm:  # rejection sampling is cheap
+        if tries > n_perm:  # more rounds than orders: every order equally often, then random
+            allp = list(itertools.permutations(range(k)))
+            reps = [allp[i] for i in rng.permutation(len(allp))] * (tries // n_perm)
+            extra = rng.choice(len(allp), size=tries - len(reps), replace=False)
+            orders = reps + [allp[i] for i in extra]
+            orders = [orders[i] for i in rng.permutation(len(orders))]
+        elif tries * 4 <= n_perm:  # rejection sampling is cheap
             seen: set = set()
             orders = []
             while len(orders) < tries:
