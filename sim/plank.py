@@ -251,11 +251,13 @@ def rollout_commands(q0, cmds, layout: PlankLayout = PLANK_LAYOUT) -> tuple[Tick
 
 
 def rollout_commands_c(q0, cmds, layout: PlankLayout = PLANK_LAYOUT, *, renderer=None,
-                       frames: list | None = None, camera: str = "overview") -> tuple[TickLog, PlankOutcome]:
+                       frames: list | None = None, camera="overview",
+                       render_every: int = 1) -> tuple[TickLog, PlankOutcome]:
     """The same rollout in C MuJoCo (float64), one trial: q0 (2, 3), cmds (T, 9).
 
     If ``renderer`` (a ``mujoco.Renderer``) and a ``frames`` list are given, one RGB frame per tick
-    is appended (for :func:`jaxtele.sim.render.save_gif`).
+    is appended every ``render_every`` ticks (for :func:`jaxtele.sim.render.save_gif`);
+    ``camera`` is a camera name or a ``mujoco.MjvCamera``.
     """
     scene = plank_scene(layout)
     m = scene.m
@@ -265,7 +267,7 @@ def rollout_commands_c(q0, cmds, layout: PlankLayout = PLANK_LAYOUT, *, renderer
     d.ctrl[:] = cmd_to_ctrl(scene, np.concatenate([np.reshape(q0, -1), np.zeros(3)]))
     mujoco.mj_forward(m, d)
     logs = []
-    for c in cmds:
+    for tick, c in enumerate(cmds):
         d.ctrl[:] = cmd_to_ctrl(scene, c)
         for _ in range(SUBSTEPS):
             mujoco.mj_step(m, d)
@@ -281,7 +283,7 @@ def rollout_commands_c(q0, cmds, layout: PlankLayout = PLANK_LAYOUT, *, renderer
             plank_pos=d.qpos[a:a + 3].copy(), plank_quat=d.qpos[a + 3:a + 7].copy(), contact=touch,
             q_arms=d.qpos[scene.arm_qadr.reshape(-1)].reshape(2, 3).copy(),
             base=d.qpos[scene.base_qadr].copy(), ee=d.site_xpos[scene.ee_sites].copy()))
-        if renderer is not None and frames is not None:
+        if renderer is not None and frames is not None and tick % max(int(render_every), 1) == 0:
             renderer.update_scene(d, camera=camera)
             frames.append(renderer.render().copy())
     stacked = TickLog(*[np.stack(x) for x in zip(*logs, strict=True)])
@@ -299,12 +301,12 @@ POSE_LIFT = (0.85, -0.10, 0.65)      # raised ~3 cm
 POSE_OPEN = (0.85, 0.30, 0.65)       # arms opened: release
 
 
-def scripted_commands(kind: str = "perfect", duration: float = 9.0,
+def scripted_commands(kind: str = "perfect", duration: float = 6.0,
                       layout: PlankLayout = PLANK_LAYOUT) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop commands for the scripted checks: ``(q0 (2, 3), cmds (T, 9))``.
 
-    ``kind``: ``"perfect"`` (reach, squeeze, lift, turn 90° left, walk 0.3 m to the platform edge,
-    open), ``"miss"`` (the same with the reach 6 cm too high: the pads close above the plank),
+    ``kind``: ``"perfect"`` (reach, squeeze, lift, turn 90° left in 1.4 s, walk 0.25 m to the
+    platform edge, open), ``"miss"`` (the same with the reach 6 cm too high: the pads close above the plank),
     ``"early_open"`` (opens the arms right after the turn, over the platform), ``"knock"`` (sweeps the
     right pad through the plank's end at crate height), ``"idle"`` (holds the rest pose).
     """
@@ -314,20 +316,21 @@ def scripted_commands(kind: str = "perfect", duration: float = 9.0,
     dt = scene.dt_tick
     T = int(round(duration / dt))
     base_turn = (0.0, 0.0, np.pi / 2)
-    base_walk = (0.0, 0.3, np.pi / 2)
+    base_walk = (0.0, 0.25, np.pi / 2)
     z = (0.0, 0.0, 0.0)
     R, O = POSE_REST, POSE_OPEN
     if kind in ("perfect", "miss"):
         pre, sq, lift = POSE_PREGRASP, POSE_SQUEEZE, POSE_LIFT
         if kind == "miss":   # the same motion 6 cm higher: the pads close above the plank
             pre, sq, lift = (0.62, 0.17, 1.14), (0.62, -0.10, 1.16), (0.80, -0.10, 1.16)
-        keys = [(0.0, R, R, z), (1.0, pre, pre, z), (1.8, sq, sq, z), (2.6, lift, lift, z),
-                (5.0, lift, lift, base_turn), (7.0, lift, lift, base_walk),
-                (7.5, O, O, base_walk), (duration, O, O, base_walk)]
-    elif kind == "early_open":
+        keys = [(0.0, R, R, z), (0.8, pre, pre, z), (1.4, sq, sq, z), (2.0, lift, lift, z),
+                (3.4, lift, lift, base_turn), (4.6, lift, lift, base_walk),
+                (5.0, O, O, base_walk), (max(duration, 5.0), O, O, base_walk)]
+    elif kind == "early_open":   # opens during the turn, over the platform
         P, S, Lf = POSE_PREGRASP, POSE_SQUEEZE, POSE_LIFT
-        keys = [(0.0, R, R, z), (1.0, P, P, z), (1.8, S, S, z), (2.6, Lf, Lf, z),
-                (5.0, Lf, Lf, base_turn), (5.5, O, O, base_turn), (duration, O, O, base_turn)]
+        keys = [(0.0, R, R, z), (0.8, P, P, z), (1.4, S, S, z), (2.0, Lf, Lf, z),
+                (3.0, Lf, Lf, (0.0, 0.0, 0.6)), (3.4, O, O, (0.0, 0.0, 0.6)),
+                (max(duration, 3.4), O, O, (0.0, 0.0, 0.6))]
     elif kind == "knock":    # right pad sweeps across at plank height, left arm hangs clear
         out, sweep = (0.64, 0.3, 0.65), (0.64, -0.8, 0.65)
         keys = [(0.0, R, R, z), (1.0, out, R, z), (2.0, sweep, R, z), (duration, sweep, R, z)]

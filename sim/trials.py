@@ -90,6 +90,19 @@ def _observe_batch(users, keys, sensor, T: int, latency_frames: int):
     return jax.vmap(lambda u, k: observe_user(u, k, T, dt, sensor, latency_frames))(users, keys)
 
 
+@functools.partial(jax.jit, static_argnames=("T",))
+def _intent_batch(users, keys, T: int):
+    from jaxtele.sim.users import user_intent
+
+    dt = P.plank_scene().dt_tick
+
+    def one(u, k):
+        q, lean, yaw = user_intent(u, jax.random.split(k)[0], T, dt)
+        return q, jnp.ones((T,), bool), lean, yaw, q
+
+    return jax.vmap(one)(users, keys)
+
+
 @functools.partial(jax.jit, static_argnames=())
 def _free_batch(qm, valid, lean, yaw, gparams):
     dt = P.plank_scene().dt_tick
@@ -154,7 +167,8 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
       users: :class:`jaxtele.sim.users.UserParams` with a leading axis (n_users,).
       tries: trials per user (the study: 5).
       duration: trial length (s); the scene resets every trial.
-      sensor: :class:`jaxtele.sim.sensor.SensorParams` (None: Kinect defaults).
+      sensor: :class:`jaxtele.sim.sensor.SensorParams` (None: Kinect defaults); ``False``: a
+        perfect sensor (the user's own angles, lean and yaw, no skeleton/Kinect/retargeting).
       latency_frames: whole-frame sensor latency (static).
 
     Returns :class:`PlankTrials` with leading shape (n_users, tries); ``outcome`` codes index
@@ -181,8 +195,11 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
     keys = jax.random.split(key, B)
     from jaxtele.sim.sensor import sensor_params
 
-    sp = sensor_params() if sensor is None else sensor
-    qm, valid, lean, yaw, _ = _observe_batch(rep, keys, sp, T, int(latency_frames))
+    if sensor is False:
+        qm, valid, lean, yaw, _ = _intent_batch(rep, keys, T)
+    else:
+        sp = sensor_params() if sensor is None else sensor
+        qm, valid, lean, yaw, _ = _observe_batch(rep, keys, sp, T, int(latency_frames))
     if name == "FREE":
         cmds = _free_batch(qm, valid, lean, yaw, params)
         q0 = jnp.broadcast_to(jnp.stack([jnp.asarray(P.POSE_REST, jnp.float32)] * 2), (B, 2, 3))
