@@ -389,3 +389,13 @@ def test_handover_measures_match_the_logs(handover_runs):
         assert res.end_position_error[i] < 2 * H.EXCHANGE_TOL
         # Sp. 3 is slower than the human: the robot ends later
         assert res.end_time_diff[i] > 0.0
+
+
+def test_public_names_import():
+    import jaxtele.sim as sim
+
+    for name in sim.__all__:
+        assert getattr(sim, name) is not None
+    assert sim.OUTCOMES[sim.plank.SUCCESS] == "SUCCESS"
+    assert sim.SPEED_FACTORS[0] == 1.0 and sim.SPEED_FACTORS[2] == pytest.approx(0.5)
+    assert sim.SPEED_FACTORS[4] == pytest.approx(0.25)

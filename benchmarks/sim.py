@@ -1,0 +1,125 @@
+"""Throughput of the MJX trial kernels (plank and handover scenes) vs single-process C MuJoCo.
+
+Measures simulated trial-seconds per wall-second at several batch sizes, with the JIT (compile)
+time reported separately (first call minus the best steady-state call), and the C-MuJoCo path of
+the same plank trial in this process as the CPU peer.
+
+    python benchmarks/sim.py --batches 1,64,1024 --seconds 2 --repeats 2 [--json OUT] [--scenes plank,handover]
+
+Prints a table and JSON; writes ``benchmarks/results/sim.json`` (``--json`` overrides).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _bench(fn, repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        runs.append(time.perf_counter() - t0)
+    best = min(runs)
+    return max(first - best, 0.0), best
+
+
+def bench_plank(batches, seconds, repeats):
+    from jaxtele.sim import plank as P
+
+    q0, cmds = P.scripted_commands("perfect", max(seconds, 0.5))
+    T = int(round(seconds / P.plank_scene().dt_tick))
+    cmds = cmds[:T]
+    rows = []
+    for B in batches:
+        qb = np.broadcast_to(q0, (B, 2, 3)).copy()
+        cb = np.broadcast_to(cmds, (B,) + cmds.shape).copy()
+        qb_j, cb_j = jnp.asarray(qb, jnp.float32), jnp.asarray(cb, jnp.float32)
+        jit_s, run_s = _bench(lambda qb_j=qb_j, cb_j=cb_j: P._rollout_cmds_mjx(qb_j, cb_j), repeats)
+        steps = B * T * P.SUBSTEPS
+        rows.append(dict(scene="plank", path="mjx", batch=B, sim_seconds=seconds, jit_s=jit_s,
+                         run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                         steps_per_s=steps / run_s))
+        print(_fmt(rows[-1]), flush=True)
+    # C MuJoCo peer: the same trial, one process, float64
+    t0 = time.perf_counter()
+    P.rollout_commands_c(q0, cmds)
+    run_c = time.perf_counter() - t0
+    rows.append(dict(scene="plank", path="c_mujoco", batch=1, sim_seconds=seconds, jit_s=0.0,
+                     run_s=run_c, trial_s_per_wall_s=seconds / run_c,
+                     steps_per_s=T * P.SUBSTEPS / run_c))
+    print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def bench_handover(batches, seconds, repeats):
+    from jaxtele.sim import handover as H
+    from jaxtele.sim import partners as PT
+
+    T = int(round(seconds / H.DT_TICK))
+    partner = jax.tree.map(lambda x: x[:1], PT.sample_partners(jax.random.PRNGKey(0), 1))
+    one = jax.tree.map(lambda x: x[0], partner)
+    tr = PT.partner_trial(one, jax.random.PRNGKey(1), 0.5, 0, False, T, H.DT_TICK)
+    p = H.default_handover_dmp()
+    rows = []
+    for B in batches:
+        trials = jax.tree.map(lambda x, B=B: jnp.broadcast_to(x, (B,) + jnp.shape(x)), tr)
+        jit_s, run_s = _bench(lambda trials=trials: H._run_batch_tau(p, trials), repeats)
+        rows.append(dict(scene="handover", path="mjx", batch=B, sim_seconds=seconds, jit_s=jit_s,
+                         run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                         steps_per_s=B * T * H.SUBSTEPS / run_s))
+        print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def _fmt(r):
+    return (f"{r['scene']:9s} {r['path']:9s} batch {r['batch']:5d}  jit {r['jit_s']:7.1f} s  "
+            f"run {r['run_s']:8.3f} s  {r['trial_s_per_wall_s']:9.2f} trial-s/s  "
+            f"{r['steps_per_s']:11.0f} steps/s")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", default="1,64,1024")
+    ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per trial")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--scenes", default="plank,handover")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    batches = [int(b) for b in a.batches.split(",") if b]
+    rows = []
+    scenes = a.scenes.split(",")
+    if "plank" in scenes:
+        rows += bench_plank(batches, a.seconds, a.repeats)
+    if "handover" in scenes:
+        rows += bench_handover(batches, a.seconds, a.repeats)
+    dev = jax.devices()[0]
+    out = {"name": "sim", "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+           "cpu_count": os.cpu_count(), "machine": platform.processor() or platform.machine(),
+           "jax": jax.__version__, "rows": rows}
+    c = [r for r in rows if r["path"] == "c_mujoco"]
+    m = [r for r in rows if r["scene"] == "plank" and r["path"] == "mjx"]
+    if c and m:
+        best = max(m, key=lambda r: r["trial_s_per_wall_s"])
+        out["plank_mjx_best_over_c"] = best["trial_s_per_wall_s"] / c[0]["trial_s_per_wall_s"]
+    path = Path(a.json) if a.json else Path(__file__).resolve().parent / "results" / "sim.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(json.dumps(out, indent=2))
+    return out
+
+
+if __name__ == "__main__":
+    main()
