@@ -92,7 +92,7 @@ class DMPParams(NamedTuple):
     tau: jax.Array         # shape=(), time constant (s); tau = motion duration of the nominal 1 s motion
     mu: jax.Array          # shape=(), gate centre, nominal seconds (eq. (6))
     sigma: jax.Array       # shape=(), gate width, nominal seconds (eq. (6))
-    Kv: jax.Array          # shape=(), goal-velocity feedback gain (s)
+    Kv: jax.Array          # shape=(), goal-velocity feedback gain (K_v dg/dt is added to K (g - x))
     shape_gain: jax.Array  # shape=(), gain on the shape attractor (1.0 = eq. (7) literally)
 
     @property
