@@ -51,7 +51,7 @@ def fk_jacobian_colcombo(chain, q):
 def main():
     ch = jt.load_chain("lwr4").astype(jnp.float32)
     out = []
-    for b in (10**6, 10**7):
+    for b in (10**6, 4 * 10**6):
         qs = jt.random_configurations(ch, jax.random.PRNGKey(0), b)
         ref = None
         for name, fn in (("dot", jt.fk_jacobian), ("colcombo", fk_jacobian_colcombo)):
