@@ -235,28 +235,32 @@ def fit_agent(technique: str = "NO_DOF", *, n_users: int = 16, tries: int = 1, s
 
 
 def evaluate_holdout(technique: str, fitted, default, *, n_users: int = 15, tries: int = 5,
-                     seed: int = 1, progress: bool = False, runner=None) -> dict:
+                     seed: int = 1, progress: bool = False, runner=None,
+                     with_free: bool = False) -> dict:
     """Hard MJX evaluation on held-out users (``user_seed`` = 10⁶ + seed): defaults vs fitted.
 
-    Runs the avateering study restricted to ``FREE`` and ``technique`` with the same users, orders
-    and noise for both parameter sets; returns grasp/release rates of both and the paired test.
+    Runs the avateering study restricted to ``technique`` (plus ``FREE`` with ``with_free``) on
+    the same users and noise streams for both parameter sets; returns the grasp/release rates of
+    both and the paired t-test of the per-user grasp rates.
     """
     from jaxtele.tuning import stats as st
     from jaxtele.tuning.studies import avateering_study
 
-    techs = ("FREE", str(technique).upper())
+    techs = (("FREE",) if with_free else ()) + (str(technique).upper(),)
+    j = len(techs) - 1
     out = {}
     tabs = {}
     for name, p in (("default", default), ("fitted", fitted)):
         r = avateering_study(n_users, tries, seed, agent_params=p, runner=runner, techniques=techs,
                              user_seed=1_000_000 + seed, progress=progress)
-        t = r["techniques"][techs[1]]
+        t = r["techniques"][techs[j]]
         out[name] = {"grasp_rate": t["grasp_rate"], "release_rate": t["release_rate"],
                      "release_rate_all": t["release_rate_all"], "n": t["n"],
-                     "free_grasp_rate": r["techniques"]["FREE"]["grasp_rate"],
+                     "free_grasp_rate": (r["techniques"]["FREE"]["grasp_rate"] if with_free
+                                         else None),
                      "metrics": {k: v["mean"] for k, v in t["metrics"].items()},
                      "trials_per_s": r["timing"]["trials_per_s"]}
-        tabs[name] = np.asarray(r["per_user"]["grasp_rate"], dtype=np.float64)[:, 1]
+        tabs[name] = np.asarray(r["per_user"]["grasp_rate"], dtype=np.float64)[:, j]
     out["grasp_gain"] = out["fitted"]["grasp_rate"] - out["default"]["grasp_rate"]
     a, b = tabs["fitted"], tabs["default"]
     ok = np.isfinite(a) & np.isfinite(b)

@@ -304,6 +304,8 @@ def pairwise_ttests(data, names: Sequence[str], alpha: float = 0.05) -> list[Pai
     if Y.shape[1] != len(names):
         raise ShapeError(f"names: expected {Y.shape[1]} names, got {len(names)}")
     pairs = list(itertools.combinations(range(Y.shape[1]), 2))
+    if not pairs:
+        return []
     tests = [paired_ttest(Y[:, i], Y[:, j]) for i, j in pairs]
     ps = [1.0 if np.isnan(t.p) else t.p for t in tests]
     h = holm(ps, alpha)
