@@ -24,6 +24,7 @@ from scipy.optimize import least_squares
 import jaxtele as jt
 import jaxtele.arbitration as ar
 from jaxtele.errors import ShapeError, UnknownNameError
+from jaxtele.retarget import gestures
 
 DT = 1.0 / 30.0
 PLANK_CENTER = np.array([0.16, 0.0, -0.11])
@@ -261,6 +262,36 @@ def test_fig1_behind_plane_z_no_activation_then_inside_activates():
     d_end = np.linalg.norm(mj_ee(qs[-1])[0] - (goal - ar.default_agent_params().squeeze_m
                                                * np.array([0.0, -1.0, 0.0])))
     assert d_end < 2e-3 < d_user
+    # discreetness metrics, recomputed independently
+    q_robot = np.concatenate([np.stack([both(qa)]), qs[:-1]])
+    for k in (2, 5, 9):
+        dev = np.linalg.norm(mj_ee(q_robot[k]) - mj_ee(seq[k]), axis=1)
+        np.testing.assert_allclose(infos[k]["path_dev_m"], dev, atol=2e-5)
+    qdot = np.diff(np.concatenate([q_robot[:1], qs]), axis=0) / DT
+    jump5 = np.linalg.norm(qdot[5, 0] - qdot[4, 0])           # authority 0 -> 1 at tick 5
+    np.testing.assert_allclose(infos[5]["qdot_jump_rad_s"][0], jump5, rtol=1e-3)
+    assert infos[6]["qdot_jump_rad_s"][0] == 0.0               # no authority change
+    auth = np.array([i["authority"][0] for i in infos])
+    np.testing.assert_allclose(infos[-1]["agent_time_s"][0], auth.sum() * DT, rtol=1e-5)
+
+
+def test_no_dof_ik_budget_falls_back_to_user_input(q_near):
+    """No IK convergence within the iteration budget: the agent does not take over."""
+    P = ar.default_agent_params()
+    q = both(q_near)
+    assert float(_single_tick("NO_DOF", q, q, P)[2]["active"][0]) == 1.0
+    for P_bad in (P._replace(ik_budget_iters=jnp.float32(0.0)),      # no iteration allowed
+                  P._replace(ik_tol_m=jnp.float32(1e-9))):             # unreachable tolerance
+        s, qc, info = _single_tick("NO_DOF", q, q, P_bad)
+        assert float(info["active"][0]) == 0.0 and float(info["locality"][0]) == 1.0
+        obs = ar.make_obs(jnp.asarray(q, jnp.float32), qc, faces())
+        _, qc2, _ = stepper("NO_DOF")(P_bad, s, obs)
+        np.testing.assert_allclose(qc2, q, atol=1e-6)          # user input is used
+    # the error after k iterations (reported for the budget) is the MuJoCo distance at k = 0
+    s, _, info = _single_tick("NO_DOF", q, q, P._replace(ik_budget_iters=jnp.float32(0.0)))
+    target = np.asarray(info["goal"][0]) + float(P.squeeze_m) * np.array([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(info["ik_err_m"][0], np.linalg.norm(mj_ee(q)[0] - target),
+                               atol=2e-5)
 
 
 def _jit_pair(v_dir, speed, q_at):
@@ -486,7 +517,7 @@ def random_sequences(key, n_seq, T):
     f = faces()
     fb = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_seq, T) + x.shape), f)
     dt = jnp.full((n_seq, T), DT)
-    return ar.Obs(q_user, q_robot, valid, fb, contact, dt, lean, -lean)
+    return ar.Obs(q_user, q_robot, valid, fb, contact, dt, lean, -2.5 * lean)
 
 
 @functools.lru_cache(maxsize=None)
@@ -531,6 +562,42 @@ def test_soft_kernel_tends_to_hard_kernel():
     np.testing.assert_allclose(qf[val][:, :], np.clip(qu[val], lo, hi), atol=1e-6)
 
 
+def test_soft_gate_gradients_match_finite_differences(x64):
+    """Small-size gradient check (default run): the soft locality / JIT / acquisition / gesture
+    gates, reverse mode vs central finite differences in float64, w.r.t. their AgentParams."""
+    P = ar.default_agent_params(jnp.float64)
+    f64 = faces(jnp.float64)
+    p = jnp.array([0.15, -FACE_Y - 0.02, -0.105])
+    v = jnp.array([0.02, 0.09, -0.01])
+    o = p - jnp.array([0.054, 0.0, 0.0]) * 0.5
+    d = jnp.array([1.0, 0.12, -0.05])
+    q_user = jnp.array([[0.6, 0.85, 0.7], [0.6, 0.95, 0.7]])
+
+    def value(P):
+        h = ar.ray_faces(o, d, f64, P, soft=True)
+        loc = ar.locality(p, h.point, h.center, h.normal, h.u, h.half_u, P, soft=True)
+        jit = ar.jit_gate(p, v, h.center, h.normal, P, soft=True)
+        rel, base = gestures(q_user, 0.3, -0.5, P, soft=True)
+        return h.hit + loc + 2.0 * jit + rel + jnp.sum(base) + jnp.sum(h.point)
+
+    g = jax.jit(jax.grad(value))(P)
+    used = ["radius_m", "plane_margin_y_m", "plane_margin_z_m", "front_margin_m", "ray_margin_m",
+            "ray_max_cos", "field_base_m_s", "field_growth_1_s", "dot_threshold", "alpha_rad",
+            "speed_threshold_m_s", "release_roll_rad", "walk_lean_rad", "walk_gain_m_s_rad",
+            "turn_yaw_rad", "turn_gain_1_s", "temp_dist_m", "temp_dot", "temp_angle_rad",
+            "temp_speed_m_s"]
+    vj = jax.jit(value)
+    for name in used:
+        x = float(getattr(P, name))
+        h = 1e-6 * max(abs(x), 1e-3)
+        fd = (float(vj(P._replace(**{name: jnp.float64(x + h)})))
+              - float(vj(P._replace(**{name: jnp.float64(x - h)})))) / (2 * h)
+        gv = float(getattr(g, name))
+        assert np.isfinite(gv) and gv != 0.0, name
+        np.testing.assert_allclose(gv, fd, rtol=2e-4, atol=1e-7, err_msg=name)
+
+
+@pytest.mark.slow
 def test_soft_loss_gradients_finite_and_nonzero_for_every_param():
     obs = random_sequences(jax.random.PRNGKey(11), 16, 24)
     P = ar.default_agent_params()
@@ -553,6 +620,15 @@ def test_soft_loss_gradients_finite_and_nonzero_for_every_param():
 
 
 # --------------------------------------------------------------------------- jit / vmap
+
+
+@pytest.mark.slow
+def test_mirror_mode_left_arm_follows_right_arm():
+    qn = q_grasp()
+    seq = [np.stack([qn + [0.0, 0.2, 0.0], np.zeros(3)])] * 5
+    qs, _, _ = closed_loop("FREE", seq, mirror=True, contact=False)
+    np.testing.assert_allclose(qs[-1, 1], qs[-1, 0], atol=1e-7)
+    np.testing.assert_allclose(qs[-1, 0], qn + [0.0, 0.2, 0.0], atol=1e-6)
 
 
 def test_static_technique_matches_traced_and_never_retraces():
