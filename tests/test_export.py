@@ -168,11 +168,12 @@ def test_bundle_manifest_matches_files(bundle_dir):
     # documented shapes of the frames
     sig = {e["path"]: e["shape"] for e in m["kernels"]["avateering_tick"]["inputs"]}
     assert sig["[1]['skeleton']"] == [15, 3] and sig["[1]['confidence']"] == [15]
+    assert sig["[1]['contact']"] == [2]
     sig = {e["path"]: e["shape"] for e in m["kernels"]["handover_tick"]["inputs"]}
     assert sig["[1]['target']"] == [3] and sig["[0]['q']"] == [7]
     # the tuned file's values were baked in; nothing else left next to the bundle (atomic rename)
     assert m["config"]["handover"]["K_pos"]["value"] == 4.0 and m["technique"] == "ONE_DOF"
-    assert not [p.name for p in bundle_dir.parent.iterdir() if p.name.startswith(".")]
+    assert not [p.name for p in bundle_dir.parent.iterdir() if p.name.startswith(f".{bundle_dir.name}.")]
 
 
 def _random_handover_inputs(rng, n, init, hp_lower, hp_upper):
@@ -231,7 +232,8 @@ def _random_skeletons(rng, n):
         conf = rng.uniform(0.3, 1.0, 15).astype(np.float32)
         if i % 50 == 7:
             sk[5, 0] = np.nan
-        out.append({"skeleton": sk.astype(np.float32), "confidence": conf})
+        out.append({"skeleton": sk.astype(np.float32), "confidence": conf,
+                    "contact": (rng.uniform(size=2) > 0.7).astype(np.float32)})
     return out
 
 

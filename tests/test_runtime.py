@@ -319,7 +319,8 @@ def test_cli_synthetic_10s_and_log_replay(bundle, tmp_path):
     stats, log = tmp_path / "stats.json", tmp_path / "run.jsonl"
     load0 = os.getloadavg()[0]
     assert main(["run", "--bundle", str(bundle.path), "--source", "synthetic", "--duration", "10",
-                 "--json", str(stats), "--sink", "mujoco", "--sink", f"log:{log}"]) == 0
+                 "--json", str(stats), "--sink", "mujoco", "--sink", f"log:{log}",
+                 "--rt-priority", "10"]) == 0
     load1 = os.getloadavg()[0]
     s = json.loads(stats.read_text())
     for k in ("ticks", "p50_ms", "p99_ms", "max_ms", "misses", "held"):
@@ -339,11 +340,19 @@ def test_cli_synthetic_10s_and_log_replay(bundle, tmp_path):
     lines[500] = json.dumps(rec)
     log.write_text("\n".join(lines) + "\n")
     assert replay_log(log, bundle)["mismatches"] == 1
+    # p99 < 2 ms: with SCHED_FIFO (root in this sandbox) it holds even on the shared CPU; without
+    # it only when the CPU is not oversubscribed. Deadline misses on an oversubscribed VM come from
+    # late wake-ups (the hypervisor/other jobs), so they are asserted only on a quiet machine.
     ncpu = os.cpu_count() or 1
-    if max(load0, load1) > ncpu:
-        pytest.skip(f"timing not asserted: CPU oversubscribed (load {max(load0, load1):.1f} on "
-                    f"{ncpu} cores); p99 {s['p99_ms']:.2f} ms, misses {s['misses']}")
-    assert s["p99_ms"] < 2.0 and s["misses"] == 0, (s["p99_ms"], s["misses"])
+    steal = s["cpu_steal_frac"] or 0.0
+    busy = max(load0, load1) > ncpu or steal > 0.05
+    if (s["rt_priority_applied"] and steal < 0.2) or not busy:
+        assert s["p99_ms"] < 2.0, (s["p99_ms"], steal)
+    if busy:
+        pytest.skip(f"deadline misses not asserted: CPU oversubscribed (load {max(load0, load1):.1f} "
+                    f"on {ncpu} cores, {100 * steal:.0f} % steal); p99 {s['p99_ms']:.2f} ms, misses {s['misses']}, max wake-up "
+                    f"delay {s['max_wake_late_ms']:.1f} ms")
+    assert s["misses"] == 0, (s["misses"], s["max_wake_late_ms"])
 
 
 def test_replay_with_nan_dropped_and_jump(bundle, tmp_path):

@@ -12,17 +12,19 @@ A tuned config is a JSON object (``tuning/configs/*.json`` are written in it, ``
         "sensor_rate_hz": 30,                   # skeleton rate (Kinect: 30 Hz)
         "servo_rate_hz": 125,                   # Darwin-OP CM-730 servo loop (8 ms)
         "q_rest_rad": [[θ1, θ3, θ5], [θ1, θ3, θ5]],   # right, left arm rest pose
-        "agent_params": {NAME: VALUE, ...}      # jaxtele.arbitration.AgentParams fields
+        "scene": {"plank_center_m": [x, y, z], "plank_yaw_rad": 0, "plank_size_m": [16, 11.6, 2.4] cm},
+        "agent_params": {NAME: VALUE, ...}      # jaxtele.arbitration.AgentParams fields; the unit
+                                                # is in the name's suffix (_m, _s, _1_s, _rad_s...)
       },
       "handover": {
         "control_rate_hz": 100,                 # FRI cycle of seed 2 §III-B
-        "dmp": {"n_bases": 20, "K": 100, "D": 20, "alpha": 4, "tau": 1.5,
-                "mu": 0.5, "sigma": 0.12, "Kv": 0.0, "shape_gain": 1.0,
-                "weights": [[w_x, w_y, w_z] * n_bases]},   # seed 2 eqs. (4)-(7)
+        "dmp": {"n_bases": 20, "K": 100, "D": 20, "alpha": 4, "tau": 1.0,
+                "mu": 0.5, "sigma": 0.1, "Kv": 10.0, "shape_gain": 1.0,   # mu, sigma: nominal s
+                "weights": [[w_x, w_y, w_z] * n_bases]},   # seed 2 eqs. (4)-(7), jaxtele.dmp
         "K_pos": 5.0, "K_rot": 2.0,             # drift gains of eqs. (8)-(9), 1/s
         "goal_offset_m": [0, 0, 0.08],          # delivery point relative to the hand
         "delivery_quat_wxyz": [w, x, y, z],     # per-object delivery orientation (world)
-        "orient_start": 0.6,                    # w_g at which the slerp to delivery starts
+        "orient_start": 0.6,                    # (unused by jaxtele.dmp's orientation window)
         "q_rest_rad": [7], "q_storage_rad": [7],
         "limits": {"vel_rad_s": [7], "acc_rad_s2": [7], "jerk_rad_s3": [7]}
       },

@@ -33,7 +33,7 @@ def _cmd_run(args) -> int:
              duration_s=args.duration, realtime=not args.virtual_clock, events=events,
              event_port=args.event_port, stats_path=args.json, seed=args.seed,
              auto_contact=not args.no_auto_contact, initial_state=args.initial_state,
-             viewer=viewer)
+             viewer=viewer, rt_priority=args.rt_priority)
     print(f"{st['mode']}: {st['ticks']} ticks at {st['rate_hz']:g} Hz ({st['end_reason']}), "
           f"latency p50 {st['p50_ms']:.3f} ms p99 {st['p99_ms']:.3f} ms max {st['max_ms']:.3f} ms, "
           f"misses {st['misses']}, held {st['held']}, compiles in loop {st['compiles_during_loop']}, "
@@ -85,6 +85,8 @@ def register(subparsers) -> None:
     p.add_argument("--initial-state", default="IDLE_WITH_OBJECT",
                    choices=["IDLE_WITH_OBJECT", "IDLE_EMPTY"])
     p.add_argument("--viewer", default="auto", choices=["auto", "on", "off"])
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the loop thread under SCHED_FIFO priority N (Linux, needs privilege)")
     p.add_argument("--virtual-clock", action="store_true",
                    help="do not sleep: tick as fast as possible on a virtual clock (tests, replay)")
     p.set_defaults(func=_cmd_run)

@@ -5,7 +5,7 @@ string keys keep the exported calling convention independent of Python classes):
 
     avateering_init(params, q_robot (2,3))                 -> state
     avateering_tick(params, state, frame)                  -> (state, command, info)
-        frame   = {"skeleton": (15,3) mm, "confidence": (15,)}
+        frame   = {"skeleton": (15,3) mm, "confidence": (15,), "contact": (2,)}
         command = {"q": (2,3) rad}                 # right, left arm (θ1 pitch, θ3 roll, θ5 elbow)
         info    = {"valid": (), "authority": (2,)}
 
@@ -205,7 +205,7 @@ def avateering_tick(params: AvateeringParams, state: dict, frame: dict):
     Args:
       params: :class:`AvateeringParams` (static technique).
       state: ``{"q": (2,3) last command, "count": () int32, "agent": AgentState fields}``.
-      frame: ``{"skeleton": (15,3) mm, "confidence": (15,)}``.
+      frame: ``{"skeleton": (15,3) mm, "confidence": (15,), "contact": (2,) pad contacts}``.
 
     Returns ``(state, {"q": (2,3)}, info)`` with ``info = {"valid": (), "authority": (2,),
     "active": (2,), "locked": ()}``. The user's angles come from ``jaxtele.retarget.retarget``
@@ -217,6 +217,7 @@ def avateering_tick(params: AvateeringParams, state: dict, frame: dict):
     """
     sk = jnp.asarray(frame["skeleton"], jnp.float32)
     conf = jnp.asarray(frame["confidence"], jnp.float32)
+    contact = jnp.asarray(frame["contact"], jnp.float32)
     finite = jnp.all(jnp.isfinite(sk)) & jnp.all(jnp.isfinite(conf))
     sk0 = jnp.where(jnp.isfinite(sk), sk, 0.0)
     conf0 = jnp.where(jnp.isfinite(conf), conf, 0.0)
@@ -227,7 +228,8 @@ def avateering_tick(params: AvateeringParams, state: dict, frame: dict):
         lean, yaw, _ = _body_pose(sk0, conf0)
         valid = valid & finite
         obs = _Obs(q_user=q_user.astype(jnp.float32), q_robot=q_prev, valid=valid,
-                   faces=params.faces, contact=jnp.zeros((2,), jnp.float32), dt=params.dt,
+                   faces=params.faces, contact=jnp.clip(jnp.where(jnp.isfinite(contact), contact, 0.0), 0.0, 1.0),
+                   dt=params.dt,
                    lean_rad=lean.astype(jnp.float32), yaw_rad=yaw.astype(jnp.float32))
         ast = type(_init_agent_state(q_prev))(**state["agent"])
         ast, q_cmd, info = _agent_step(params.agent, params.technique, ast, obs, soft=False)
@@ -348,7 +350,8 @@ def kernel_defs(cfg: dict) -> dict[str, KernelDef]:
     ho_init = lambda q: handover_init(hp, q)
     s_av = _np(jax.jit(av_init)(q_av))
     s_ho = _np(jax.jit(ho_init)(q_ho))
-    f_av = {"skeleton": np.zeros((15, 3), np.float32), "confidence": np.ones((15,), np.float32)}
+    f_av = {"skeleton": np.zeros((15, 3), np.float32), "confidence": np.ones((15,), np.float32),
+            "contact": np.zeros((2,), np.float32)}
     f_ho = {"target": np.zeros((3,), np.float32), "fresh": np.zeros((), np.float32)}
     return {
         "avateering_init": KernelDef(av_init, (q_av,), ("q_robot",)),

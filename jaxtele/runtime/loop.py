@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import gc
 import json
+import os
 import signal
 import time
 from pathlib import Path
@@ -39,7 +40,7 @@ import numpy as np
 
 from jaxtele.errors import ConfigError, SourceError
 from jaxtele.runtime.interp import JerkLimiter, ServoInterpolator
-from jaxtele.runtime.watchdog import FrameGuard, TickStats
+from jaxtele.runtime.watchdog import FrameGuard, TickStats, cpu_times
 
 #: state -> {event: next state}; events not listed for a state are rejected (counted, logged)
 TRANSITIONS = {
@@ -301,11 +302,13 @@ class _Stop(Exception):
 def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
              duration_s: float | None = None, realtime: bool = True,
              scheduled_events=(), event_socket=None, max_ticks: int | None = None,
-             stop_after_source: float = 0.5) -> dict:
+             stop_after_source: float = 0.5, rt_priority: int | None = None) -> dict:
     """Run ticks until ``duration_s``, a ``stop`` event, the end of a replay, or Ctrl-C.
 
     Returns the statistics dict (see :class:`~jaxtele.runtime.watchdog.TickStats`) with the
-    run's extras. Sinks are closed (logs finalised) in every case.
+    run's extras. Sinks are closed (logs finalised) in every case. ``rt_priority`` (Linux, needs
+    the privilege) runs the loop thread under ``SCHED_FIFO`` at that priority and restores the
+    normal policy afterwards; ``rt_priority_applied`` in the stats says whether it took effect.
     """
     period = 1.0 / rate_hz
     stats = TickStats(period)
@@ -327,6 +330,15 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
     except ValueError:  # not in the main thread
         prev_int = None
     source.start(0.0)
+    rt_applied = False
+    if rt_priority and realtime and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(rt_priority)))
+            rt_applied = True
+        except (OSError, ValueError):
+            rt_applied = False
+    max_wake_late = 0.0
+    cpu0 = cpu_times()
     gc.collect()
     gc.disable()
     _CompileWatch.start()
@@ -347,6 +359,8 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
                 if wait > 0:
                     time.sleep(wait)
             t_wake = clock()
+            if realtime:
+                max_wake_late = max(max_wake_late, t_wake - (t_start + t_k))
             now_rel = (t_wake - t_start) if realtime else t_k
             frames = source.poll(now_rel)
             events = []
@@ -410,6 +424,15 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
     finally:
         compiles = _CompileWatch.stop()
         gc.enable()
+        cpu1 = cpu_times()
+        steal = None
+        if cpu0 is not None and cpu1 is not None and cpu1[0] > cpu0[0]:
+            steal = (cpu1[1] - cpu0[1]) / (cpu1[0] - cpu0[0])
+        if rt_applied:
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
         if prev_int is not None:
             try:
                 signal.signal(signal.SIGTERM, prev_int)
@@ -424,6 +447,8 @@ def run_loop(controller, source, sinks, guard: FrameGuard, *, rate_hz: float,
             "rejected_events": [list(r) for r in controller.rejected], "bad_events": bad_events,
             "transitions": [list(r) for r in controller.transitions],
             "final_state": controller.state, "max_vel_ratio": max_vel_ratio,
+            "max_wake_late_ms": max_wake_late * 1e3, "rt_priority_applied": rt_applied,
+            "cpu_steal_frac": steal, "load_avg": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
             "source": getattr(source, "description", ""),
         }
         if hasattr(controller, "jl"):
@@ -462,7 +487,7 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
         rate_hz: float | None = None, duration_s: float | None = None, realtime: bool = True,
         events=(), event_port: int | None = None, stats_path=None, seed: int = 0,
         auto_contact: bool = True, initial_state: str = "IDLE_WITH_OBJECT",
-        viewer="auto", max_ticks: int | None = None) -> dict:
+        viewer="auto", max_ticks: int | None = None, rt_priority: int | None = None) -> dict:
     """Load a bundle and run the real-time loop (what ``jaxtele run`` does).
 
     Args:
@@ -477,6 +502,7 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
       events: ``(t_s, name)`` pairs injected into the state machine.
       event_port: also read ``{"event": NAME}`` datagrams on this UDP port (127.0.0.1... any).
       stats_path: write the statistics JSON here (atomically) at the end.
+      rt_priority: run the loop thread under SCHED_FIFO at this priority (Linux, privileged).
 
     Everything that can fail (bundle, source, ports, files) is checked before the first tick, so
     a failed start leaves no files behind.
@@ -554,7 +580,7 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
     try:
         summary = run_loop(controller, src, opened, guard, rate_hz=rate_hz, duration_s=duration_s,
                            realtime=realtime, scheduled_events=events, event_socket=ev_sock,
-                           max_ticks=max_ticks)
+                           max_ticks=max_ticks, rt_priority=rt_priority)
     finally:
         if ev_sock is not None:
             ev_sock.close()

@@ -10,7 +10,9 @@ Skeleton (avateering)::
 
     {"t": 12.033,                                   # source timestamp, seconds (any origin)
      "skeleton": [[x, y, z], ... 15 rows],          # millimetres, right-handed, NiTE order
-     "confidence": [c0, ... c14]}                   # optional, in [0, 1]; default all 1
+     "confidence": [c0, ... c14],                   # optional, in [0, 1]; default all 1
+     "contact": [right, left]}                      # optional pad contacts (0/1) reported by the
+                                                    # robot or simulator; default 0 (no lock)
 
 or ``"skeleton": {"head": [x, y, z], "neck": ..., ...}`` by joint name (all 15 NiTE joints:
 ``head neck left_shoulder right_shoulder left_elbow right_elbow left_hand right_hand torso
@@ -115,7 +117,9 @@ def parse_frame(obj, kind: str) -> Frame:
         conf = obj.get("confidence")
         conf = np.ones(len(NITE_JOINTS), np.float32) if conf is None else \
             _arr(conf, (len(NITE_JOINTS),), "confidence")
-        return Frame(t, {"skeleton": skel, "confidence": conf}, events)
+        cont = obj.get("contact")
+        cont = np.zeros(2, np.float32) if cont is None else _arr(cont, (2,), "contact")
+        return Frame(t, {"skeleton": skel, "confidence": conf, "contact": cont}, events)
     if kind == "hand":
         if "hand" not in obj:
             if events:
@@ -457,7 +461,8 @@ class SyntheticSource(Source):
             if self.kind == "skeleton":
                 q = self._arm_pose(t_seen)
                 sk = pose_skeleton(q[0], q[1]) + self.rng.normal(0.0, 4.0, size=(15, 3)).astype(np.float32)
-                data = {"skeleton": sk.astype(np.float32), "confidence": np.ones(15, np.float32)}
+                data = {"skeleton": sk.astype(np.float32), "confidence": np.ones(15, np.float32),
+                        "contact": np.zeros(2, np.float32)}
                 ev = ()
             else:
                 data = {"hand": self._hand(t_seen).astype(np.float32)}
@@ -508,7 +513,8 @@ class OpenNISource(Source):  # pragma: no cover - needs a sensor and the optiona
                 j = user.skeleton.joints[self._names[n]]
                 sk[i] = (-j.position.x, j.position.y, j.position.z)
                 conf[i] = j.positionConfidence
-            return [Frame(frame.timestamp * 1e-6, {"skeleton": sk, "confidence": conf})]
+            return [Frame(frame.timestamp * 1e-6, {"skeleton": sk, "confidence": conf,
+                                                   "contact": np.zeros(2, np.float32)})]
         return []
 
     def close(self):

@@ -85,6 +85,21 @@ class FrameGuard:
         return now - ref > self.timeout
 
 
+def cpu_times() -> tuple[float, float] | None:
+    """``(total, steal)`` jiffies of all CPUs from ``/proc/stat`` (Linux), else None.
+
+    The steal share of a run (time the hypervisor gave this VM's CPUs to someone else) explains
+    latency that no scheduling policy inside the VM can remove.
+    """
+    try:
+        with open("/proc/stat") as fh:
+            parts = fh.readline().split()
+        vals = [float(v) for v in parts[1:]]
+        return sum(vals[:8]), (vals[7] if len(vals) > 7 else 0.0)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 class TickStats:
     """Latency and deadline-miss bookkeeping of the loop."""
 
