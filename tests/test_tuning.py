@@ -331,7 +331,8 @@ def test_evaluate_holdout_pairs_default_and_fitted():
 
     def runner(seed, design, agent_params, n_users, user_seed, batch_size, progress):
         rng = np.random.default_rng(user_seed)
-        p = np.where(design.technique == 0, 0.3, float(agent_params.radius_m) * 10.0)
+        free = np.asarray(design.techniques)[design.technique] == "FREE"
+        p = np.where(free, 0.3, float(agent_params.radius_m) * 10.0)
         grasp = rng.random(design.n) < p
         out = studies.AvateeringOutcome(grasp, grasp, grasp.astype(np.int32), ("TIMEOUT", "SUCCESS"),
                                         {})
