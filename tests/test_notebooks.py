@@ -1,6 +1,9 @@
 """The walk-through notebooks run top to bottom at the small size (``JAXTELE_NB_SIZE=small``).
 
-Full size: ``JAXTELE_NB_SIZE=full pytest -m slow tests/test_notebooks.py``.
+01 (DMP/gate fits) and 04 (export + run) run in the default suite. 02 (agent fit + hard MJX
+hold-out) and 03 (MJX Monte Carlo) compile MJX closed loops, which takes minutes per technique
+on a 2-core CPU, so their small runs are marked ``slow`` (``pytest -m slow``). Full size:
+``JAXTELE_NB_SIZE=full pytest -m slow tests/test_notebooks.py``.
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ import pytest
 
 NB_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = ["01_fit_dmp", "02_fit_agent", "03_monte_carlo", "04_export_and_run"]
+FAST = ["01_fit_dmp", "04_export_and_run"]
+MJX = ["02_fit_agent", "03_monte_carlo"]
 
 
 def _run(name: str, tmp_path: Path, size: str) -> None:
@@ -37,8 +42,15 @@ def _run(name: str, tmp_path: Path, size: str) -> None:
     return nb
 
 
-@pytest.mark.parametrize("name", NOTEBOOKS)
+@pytest.mark.parametrize("name", FAST)
 def test_notebook_small(name, tmp_path):
+    _run(name, tmp_path, "small")
+    assert any((tmp_path / "out").iterdir())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", MJX)
+def test_notebook_small_mjx(name, tmp_path):
     _run(name, tmp_path, "small")
     assert any((tmp_path / "out").iterdir())
 
