@@ -86,3 +86,12 @@ from jaxtele.runtime import replay_log, run_bundle  # noqa: E402
 
 __all__ += ["Bundle", "default_config", "export_bundle", "load_bundle", "load_config",
             "validate_config", "replay_log", "run_bundle"]
+
+from jaxtele.tuning import (  # noqa: E402
+    avateering_study,
+    fit_dmp,
+    fit_gate,
+    handover_study,
+)
+
+__all__ += ["avateering_study", "fit_dmp", "fit_gate", "handover_study"]
