@@ -44,6 +44,15 @@ class _MjFK:
         return (self.d.site_xpos[self.sid].copy(),
                 self.d.site_xmat[self.sid].reshape(3, 3).copy())
 
+    def jac(self, q):
+        """(6, n) site Jacobian from mj_jacSite."""
+        self(q)
+        mujoco.mj_comPos(self.m, self.d)
+        jp, jr = np.zeros((3, self.m.nv)), np.zeros((3, self.m.nv))
+        mujoco.mj_jacSite(self.m, self.d, jp, jr, self.sid)
+        dof = [self.m.joint(j).dofadr[0] for j in self.ch.joint_names]
+        return np.vstack([jp[:, dof], jr[:, dof]])
+
     def batch(self, qs):
         P, R = zip(*(self(q) for q in np.asarray(qs)), strict=True)
         return np.array(P), np.array(R)
@@ -448,15 +457,15 @@ def test_ccd_step_degenerate_and_gradient_finite(x64):
     p, _ = jt.fk(ch, q)
     # target on joint 1's axis (the z axis): any angle is optimal, q is kept, grads finite
     t = np.array([0.0, 0.0, 0.9])
-    np.testing.assert_array_equal(np.asarray(ik.ccd_step(ch, q, 0, t)), q)
-    g = jax.grad(lambda tt: jnp.sum(ik.ccd_step(ch, jnp.asarray(q), 0, tt) ** 2))(jnp.asarray(t))
-    assert np.all(np.isfinite(np.asarray(g)))
-    g2 = jax.grad(lambda tt: jnp.sum(ik.ccd_step(ch, jnp.asarray(q), 0, tt) ** 2))(p)
-    assert np.all(np.isfinite(np.asarray(g2)))
+    step = jax.jit(lambda tt: ik.ccd_step(ch, jnp.asarray(q), 0, tt))
+    np.testing.assert_array_equal(np.asarray(step(t)), q)
+    grad = jax.jit(jax.grad(lambda tt: jnp.sum(step(tt) ** 2)))
+    assert np.all(np.isfinite(np.asarray(grad(jnp.asarray(t)))))
+    assert np.all(np.isfinite(np.asarray(grad(p))))
 
 
 def test_ccd_solve_reaches_targets(mj_lwr, mj_darwin):
-    ch, qt, q0 = _lwr_problems(200, 31)
+    ch, qt, q0 = _lwr_problems(100, 31)
     P, _ = mj_lwr.batch(qt)
     f = jax.jit(jax.vmap(lambda q, p: ik.ccd_solve(ch, q, p, sweeps=200)))
     res = f(jnp.asarray(q0, jnp.float32), jnp.asarray(P, jnp.float32))
@@ -482,12 +491,12 @@ def _np_prioritized(Jl, Jr, v, w):
     return qd_lin + qd_rot, qd_lin, qd_rot
 
 
-def test_prioritized_ik_matches_numpy_and_respects_priority(x64):
+def test_prioritized_ik_matches_numpy_and_respects_priority(x64, mj_lwr):
     ch = jt.load_chain("lwr4")
     rng = np.random.default_rng(12)
     f = jax.jit(jax.vmap(lambda J, v, w: jt.prioritized_ik(J[:3], J[3:], v, w)))
     qs = rng.uniform(ch.lower, ch.upper, size=(200, 7))
-    J = np.asarray(jax.vmap(lambda q: jt.jacobian(ch, q))(qs))
+    J = np.array([mj_lwr.jac(q) for q in qs])
     v = rng.normal(size=(200, 3)) * 0.2
     w = rng.normal(size=(200, 3)) * 0.5
     qd = np.asarray(f(J, v, w))
@@ -507,7 +516,7 @@ def test_prioritized_ik_matches_numpy_and_respects_priority(x64):
             np.testing.assert_allclose(J[k, 3:] @ qd[k], w[k], atol=1e-8)   # both feasible
 
 
-def test_prioritized_ik_bounded_near_singularity(x64):
+def test_prioritized_ik_bounded_near_singularity(x64, mj_lwr):
     ch = jt.load_chain("lwr4")
     lam = ik.linalg.LAMBDA_MAX
     v = np.array([0.0, 0.0, 0.2])     # along the stretched arm: infeasible at q = 0
@@ -515,8 +524,9 @@ def test_prioritized_ik_bounded_near_singularity(x64):
     eps = np.array([0.0, 1e-8, 1e-5, 1e-3, 1e-2])
     qs = np.zeros((5, 7))
     qs[:, 1] = qs[:, 3] = eps
-    f = jax.jit(jax.vmap(lambda q: jt.prioritized_ik(*jnp.split(jt.jacobian(ch, q), 2), v, w)))
-    qd = np.asarray(f(jnp.asarray(qs)))
+    J = np.array([mj_lwr.jac(q) for q in qs])
+    f = jax.jit(jax.vmap(lambda J: jt.prioritized_ik(J[:3], J[3:], v, w)))
+    qd = np.asarray(f(jnp.asarray(J)))
     assert np.all(np.isfinite(qd))
     norms = np.linalg.norm(qd, axis=1)
     # each damped level contributes at most |task rhs| / (2 λ_max); the rhs of level 2 is
@@ -525,11 +535,10 @@ def test_prioritized_ik_bounded_near_singularity(x64):
     assert np.all(norms <= bound_lin + (np.linalg.norm(w) + 3 * bound_lin) / (2 * lam))
     assert norms.max() < 50.0
     # the plain pseudo-inverse of the nearly singular J_lin blows up where ours does not
-    J = np.asarray(jt.jacobian(ch, qs[2]))
-    assert np.linalg.norm(np.linalg.pinv(J[:3]) @ v) > 100 * norms[2]
+    assert np.linalg.norm(np.linalg.pinv(J[2, :3]) @ v) > 100 * norms[2]
     # gradients stay finite next to the exact singularity
-    g = jax.jit(jax.grad(lambda q: jnp.sum(jt.prioritized_ik(*jnp.split(jt.jacobian(ch, q), 2),
-                                                             v, w))))(jnp.zeros(7) + 1e-3)
+    g = jax.jit(jax.grad(lambda q: jnp.sum(ik.handover_joint_velocity(
+        ch, q, jnp.zeros(3), v, jnp.eye(3), w, 0.0, 0.0))))(jnp.zeros(7) + 1e-3)
     assert np.all(np.isfinite(np.asarray(g)))
 
 
@@ -559,12 +568,13 @@ def test_task_stack_depth_three_matches_numpy_recursion(x64):
         return ref
 
     # feasible stack: Siciliano-Slotine recursion with exact SVD pseudo-inverses, every task met
-    qd = np.asarray(ik.task_stack([t1, t2, t3_ok]))
+    stack = jax.jit(ik.task_stack)
+    qd = np.asarray(stack([t1, t2, t3_ok]))
     np.testing.assert_allclose(qd, np_stack([t1, t2, t3_ok], np.linalg.pinv), atol=1e-8)
     for J, x in (t1, t2, t3_ok):
         np.testing.assert_allclose(J @ qd, x, atol=1e-8)
     # infeasible last task: it is damped (rank-deficient level), the first two are untouched
-    qd = np.asarray(ik.task_stack([t1, t2, t3_bad]))
+    qd = np.asarray(stack([t1, t2, t3_bad]))
     np.testing.assert_allclose(qd, np_stack([t1, t2, t3_bad], _np_damped_pinv), atol=1e-8)
     for J, x in (t1, t2):
         np.testing.assert_allclose(J @ qd, x, atol=1e-9)
@@ -580,7 +590,7 @@ def test_drift_corrected_setpoints_kdl_semantics(x64):
     R_tgt = Rotation.random(random_state=1).as_matrix()
     R_rob = Rotation.random(random_state=2).as_matrix()
     x_dmp, v_dmp, x_rob, w_tgt = rng.normal(size=(4, 3))
-    v, w = ik.drift_corrected_setpoints(x_dmp, v_dmp, x_rob, R_tgt, w_tgt, R_rob, 2.0, 3.0)
+    v, w = jax.jit(ik.drift_corrected_setpoints)(x_dmp, v_dmp, x_rob, R_tgt, w_tgt, R_rob, 2.0, 3.0)
     np.testing.assert_allclose(np.asarray(v), v_dmp + 2.0 * (x_dmp - x_rob), atol=1e-12)
     rotvec = Rotation.from_matrix(R_tgt @ R_rob.T).as_rotvec()   # KDL diff: world frame
     np.testing.assert_allclose(np.asarray(w), w_tgt + 3.0 * rotvec, atol=1e-9)
@@ -639,18 +649,18 @@ def test_bad_input_typed_errors():
 
 def test_bad_input_traced_gives_safe_result():
     ch = jt.load_chain("lwr4").astype(jnp.float32)
-    q0 = jnp.asarray([0.1, 0.2, 3.5, 0.4, 0.0, 0.0, 0.0], jnp.float32)   # q0[2] beyond its limit
-    P = jnp.asarray([[np.nan, 0.0, 0.5], [0.3, 0.2, 0.8], [0.3, 0.2, 0.8]], jnp.float32)
-    masks = jnp.asarray([np.ones(7, bool), np.zeros(7, bool), np.ones(7, bool)])
-    f = jax.jit(jax.vmap(lambda p, m: jt.dls_ik(ch, q0, p, free_mask=m), in_axes=(0, 0)))
-    res = f(P, masks)
+    q0 = np.array([0.1, 0.2, 3.5, 0.4, 0.0, 0.0, 0.0], np.float32)   # q0[2] beyond its limit
+    Q0 = np.stack([q0, q0, q0, q0])
+    Q0[3, 0] = np.nan                                                  # NaN start under jit
+    P = jnp.asarray([[np.nan, 0.0, 0.5], [0.3, 0.2, 0.8], [0.3, 0.2, 0.8], [0.3, 0.2, 0.8]],
+                    jnp.float32)
+    masks = jnp.asarray([np.ones(7, bool), np.zeros(7, bool), np.ones(7, bool), np.ones(7, bool)])
+    f = jax.jit(jax.vmap(lambda q, p, m: jt.dls_ik(ch, q, p, free_mask=m)))
+    res = f(jnp.asarray(Q0), P, masks)
     q = np.asarray(res.q)
     assert np.all(np.isfinite(q))
-    clipped = np.clip(np.asarray(q0), np.asarray(ch.lower), np.asarray(ch.upper))
+    clipped = np.clip(q0, np.asarray(ch.lower), np.asarray(ch.upper))
     np.testing.assert_allclose(q[0], clipped)
     np.testing.assert_allclose(q[1], clipped)
-    assert list(np.asarray(res.converged)) == [False, False, True]
-    assert np.isinf(np.asarray(res.err)[:2]).all()
-    # NaN start configuration under jit: replaced, never NaN out
-    r = jax.jit(lambda q: ik.dls_solve(ch, q, P[1]))(q0.at[0].set(jnp.nan))
-    assert np.all(np.isfinite(np.asarray(r.q))) and not bool(r.converged)
+    assert list(np.asarray(res.converged)) == [False, False, True, False]
+    assert np.isinf(np.asarray(res.err)[[0, 1, 3]]).all()

@@ -31,7 +31,7 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-from jaxtele._validate import check_finite, check_shape
+from jaxtele._validate import check_finite, check_shape, is_tracer
 from jaxtele.errors import RangeError
 from jaxtele.ik._fk import frames as _joint_frames
 from jaxtele.ik.dls import IKResult
@@ -217,7 +217,17 @@ def ccd_solve(chain: Chain, q0, target_pos, joints: Sequence[int] | None = None,
         raise RangeError("joints: at least one joint must be moved")
     if int(sweeps) < 1:
         raise RangeError(f"sweeps must be >= 1, got {sweeps}")
-    return _ccd_solve(chain, q0, target_pos, js, int(sweeps), tol, bool(early_exit))
+    if is_tracer(q0) or is_tracer(target_pos):
+        return _ccd_solve(chain, q0, target_pos, js, int(sweeps), tol, bool(early_exit))
+    k = (js, int(sweeps), bool(early_exit))
+    f = _CCD_JIT.get(k)
+    if f is None:
+        f = jax.jit(lambda c, q, t, tl: _ccd_solve(c, q, t, k[0], k[1], tl, k[2]))
+        _CCD_JIT[k] = f
+    return f(chain, q0, target_pos, tol)
+
+
+_CCD_JIT: dict = {}
 
 
 def _ccd_solve(chain, q0, target_pos, js, sweeps, tol, early_exit):
