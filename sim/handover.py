@@ -315,6 +315,11 @@ def handover_measures(logs: HandoverLog, trial: HandoverTrial, dt: float = DT_TI
         max_torque_ratio=jnp.max(logs.torque_ratio))
 
 
+@jax.jit
+def _measures_batch(logs, trials):
+    return jax.vmap(handover_measures)(logs, trials)
+
+
 def rollout_handover(trials: HandoverTrial, dmp_params=None,
                      layout: HandoverLayout = HANDOVER_LAYOUT) -> tuple[HandoverLog, HandoverResult]:
     """Batched MJX handover trials (leading batch axis on every ``trials`` leaf).
@@ -335,7 +340,7 @@ def rollout_handover(trials: HandoverTrial, dmp_params=None,
     trials = jax.tree.map(jnp.asarray, trials)
 
     logs = _run_batch_tau(p, trials, layout)
-    res = jax.vmap(handover_measures)(logs, trials)
+    res = _measures_batch(logs, trials)
     return logs, res
 
 
@@ -349,7 +354,8 @@ def _run_batch_tau(p, trials: HandoverTrial, layout: HandoverLayout = HANDOVER_L
         pt = p._replace(tau=tr.tau.astype(jnp.float32), Kv=p.Kv * tr.tau / p.tau)
         return _run_one(scene, mx, chain, pt, tr)
 
-    return jax.vmap(one)(trials)
+    with jax.numpy_rank_promotion("allow"):   # MJX internals rely on implicit rank promotion
+        return jax.vmap(one)(trials)
 
 
 def default_handover_dmp():

@@ -226,7 +226,8 @@ def _rollout_cmds_mjx(q0, cmds, layout: PlankLayout = PLANK_LAYOUT):
         _, logs = jax.lax.scan(lambda dd, c: mjx_tick(scene, mx, dd, c), d, cmds_)
         return logs
 
-    return jax.vmap(one)(q0, cmds)
+    with jax.numpy_rank_promotion("allow"):   # MJX internals rely on implicit rank promotion
+        return jax.vmap(one)(q0, cmds)
 
 
 def rollout_commands(q0, cmds, layout: PlankLayout = PLANK_LAYOUT) -> tuple[TickLog, PlankOutcome]:
@@ -245,9 +246,14 @@ def rollout_commands(q0, cmds, layout: PlankLayout = PLANK_LAYOUT) -> tuple[Tick
         from jaxtele.errors import ShapeError
         raise ShapeError(f"q0 must be (B, 2, 3) and cmds (B, T, 9); got {q0.shape}, {cmds.shape}")
     logs = _rollout_cmds_mjx(q0, cmds, layout)
-    scene = plank_scene(layout)
-    out = jax.vmap(lambda p, c: classify(p, c, scene.dt_tick, layout))(logs.plank_pos, logs.contact)
-    return logs, out
+    return logs, classify_batch(logs.plank_pos, logs.contact, layout)
+
+
+@functools.partial(jax.jit, static_argnames=("layout",))
+def classify_batch(plank_pos, contact, layout: PlankLayout = PLANK_LAYOUT) -> PlankOutcome:
+    """:func:`classify` over a leading batch axis (jitted): (B, T, 3), (B, T, 2) -> (B,) leaves."""
+    dt = plank_scene(layout).dt_tick
+    return jax.vmap(lambda p, c: classify(p, c, dt, layout))(plank_pos, contact)
 
 
 def rollout_commands_c(q0, cmds, layout: PlankLayout = PLANK_LAYOUT, *, renderer=None,

@@ -151,7 +151,8 @@ def _closed_loop_batch(technique: str, params, qm, valid, lean, yaw):
                                (qm_, valid_, lean_, yaw_))
         return logs
 
-    return jax.vmap(one)(qm, valid, lean, yaw)
+    with jax.numpy_rank_promotion("allow"):   # MJX internals rely on implicit rank promotion
+        return jax.vmap(one)(qm, valid, lean, yaw)
 
 
 def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int = 5, *,
@@ -206,7 +207,7 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
         logs, out = P.rollout_commands(q0, cmds)
     else:
         logs = _closed_loop_batch(name, params, qm, valid, lean, yaw)
-        out = jax.vmap(lambda p, c: P.classify(p, c, scene.dt_tick))(logs.plank_pos, logs.contact)
+        out = P.classify_batch(logs.plank_pos, logs.contact)
     sh = lambda x: jnp.reshape(x, (n_users, tries) + x.shape[1:])
     return PlankTrials(
         outcome=sh(out.outcome), grasped=sh(out.grasped), transported=sh(out.transported),

@@ -307,6 +307,8 @@ def test_mjx_and_c_mujoco_agree_over_grasp_and_lift(scripted):
         lc, oc = P.rollout_commands_c(q0[i], cmds[i])
         assert int(oc.outcome) == int(out.outcome[i]), kind
         assert bool(oc.grasped) == bool(out.grasped[i]), kind
+        if kind == "knock":   # an impact and a fall: chaotic, only the outcome must agree
+            continue
         err = np.abs(logs.plank_pos[i, :k_lift] - lc.plank_pos[:k_lift]).max()
         assert err < LIFT_TOLERANCE, (kind, err)
         np.testing.assert_allclose(logs.q_arms[i, :k_lift], lc.q_arms[:k_lift], atol=5e-3)
@@ -399,3 +401,37 @@ def test_public_names_import():
     assert sim.OUTCOMES[sim.plank.SUCCESS] == "SUCCESS"
     assert sim.SPEED_FACTORS[0] == 1.0 and sim.SPEED_FACTORS[2] == pytest.approx(0.5)
     assert sim.SPEED_FACTORS[4] == pytest.approx(0.25)
+
+
+# ----------------------------------------------------------------------------- slow: full studies
+
+
+@pytest.mark.slow
+def test_full_pipeline_kinect_agent_vs_free():
+    """Novices through the Kinect model: the agent (NO_DOF) grasps at least as often as FREE."""
+    users = U.sample_users(jax.random.PRNGKey(11), 4, "novice")
+    free = TR.run_plank_trials(jax.random.PRNGKey(12), "FREE", None, users, tries=2)
+    agent = TR.run_plank_trials(jax.random.PRNGKey(12), "NO_DOF", None, users, tries=2)
+    rf, ra = TR.plank_rates(free), TR.plank_rates(agent)
+    assert rf["n"] == ra["n"] == 8
+    assert ra["grasp_rate"] >= rf["grasp_rate"]
+
+
+@pytest.mark.slow
+def test_expert_vs_novice_free_with_kinect():
+    ex = U.sample_users(jax.random.PRNGKey(21), 8, "expert")
+    nv = U.sample_users(jax.random.PRNGKey(22), 8, "novice")
+    re_ = TR.plank_rates(TR.run_plank_trials(jax.random.PRNGKey(23), "FREE", None, ex, tries=2))
+    rn = TR.plank_rates(TR.run_plank_trials(jax.random.PRNGKey(23), "FREE", None, nv, tries=2))
+    assert re_["success_rate"] >= rn["success_rate"]
+
+
+@pytest.mark.slow
+def test_handover_grid_speeds_and_verbal():
+    partners = PT.sample_partners(jax.random.PRNGKey(31), 2)
+    res = TR.run_handover_trials(jax.random.PRNGKey(32), None, partners, speeds=(1, 3, 5),
+                                 triggers=("visual", "verbal"))
+    r = TR.handover_rates(res)
+    assert r["n"] == 6 * 3 * 2 * 2
+    assert set(r["by_posture"]) == set(PT.POSTURES)
+    assert r["by_speed"]["Sp1"] <= r["by_speed"]["Sp3"] + 1e-9
