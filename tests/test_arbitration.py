@@ -281,7 +281,7 @@ def test_no_dof_ik_budget_falls_back_to_user_input(q_near):
     q = both(q_near)
     assert float(_single_tick("NO_DOF", q, q, P)[2]["active"][0]) == 1.0
     for P_bad in (P._replace(ik_budget_iters=jnp.float32(0.0)),      # no iteration allowed
-                  P._replace(ik_tol_m=jnp.float32(1e-9))):             # unreachable tolerance
+                  P._replace(ik_damping_m=jnp.float32(1.0))):          # too damped to converge
         s, qc, info = _single_tick("NO_DOF", q, q, P_bad)
         assert float(info["active"][0]) == 0.0 and float(info["locality"][0]) == 1.0
         obs = ar.make_obs(jnp.asarray(q, jnp.float32), qc, faces())
