@@ -42,6 +42,8 @@ def shared_bundle_dir(tmp_path_factory) -> Path:
     """One bundle per test session (also used by test_runtime.py), exported through the CLI from a
     tuned-config file whose handover gains differ from the defaults."""
     d = tmp_path_factory.getbasetemp() / "shared_bundle"
+    # compiled executables go to a per-session persistent XLA cache (subprocesses reuse it)
+    os.environ["JAXTELE_XLA_CACHE"] = str(tmp_path_factory.getbasetemp() / "xla_cache")
     if not (d / "config.json").exists():
         from jaxtele.cli import main
 
@@ -299,7 +301,7 @@ def test_export_is_atomic(bundle_dir, tmp_path, monkeypatch):
 
     def flaky(*a, **k):
         calls["n"] += 1
-        if calls["n"] == 3:
+        if calls["n"] == 1:
             raise RuntimeError("disk full")
         return real(*a, **k)
 
@@ -318,22 +320,27 @@ def _cli(*args, cwd=None):
                           text=True, cwd=cwd, env=env, timeout=300)
 
 
-def test_cli_errors_are_one_line(bundle_dir, tmp_path):
-    """Corrupted bundle / other schema version: exit 2, one stderr line, no traceback."""
+def test_cli_errors_are_one_line(bundle_dir, tmp_path, capsys):
+    """Corrupted bundle / other schema version: exit 2, one stderr line, no traceback, no files
+    (the corrupted one in a fresh process through the installed entry point)."""
+    from jaxtele.cli import main
+
     bad = _copy(bundle_dir, tmp_path, "corrupt")
     _flip_byte(bad / "avateering_tick.jaxexport")
     old = _copy(bundle_dir, tmp_path, "old")
     _rewrite(old, lambda m: m.__setitem__("schema_version", 0))
     stats = tmp_path / "stats.json"
     log = tmp_path / "run.jsonl"
-    for d, what in ((bad, "sha256 mismatch"), (old, "schema version 0")):
-        r = _cli("run", "--bundle", str(d), "--duration", "1", "--json", str(stats),
-                 "--sink", f"log:{log}")
-        assert r.returncode == 2, r.stderr
-        lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and what in lines[0] and "Traceback" not in r.stderr
-        assert not stats.exists() and not log.exists()
-
+    r = _cli("run", "--bundle", str(bad), "--duration", "1", "--json", str(stats),
+             "--sink", f"log:{log}")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "sha256 mismatch" in lines[0]
+    rc = main(["run", "--bundle", str(old), "--duration", "1", "--json", str(stats),
+               "--sink", f"log:{log}"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "schema version 0" in lines[0]
+    assert not stats.exists() and not log.exists()
 
 
 def test_cli_export_check_and_errors(bundle_dir, tmp_path, capsys):

@@ -209,8 +209,11 @@ class Bundle:
           names: kernel names (default: all). Already compiled kernels are reused.
 
         Returns name -> XLA executable for ``names``; calling one never traces or compiles.
+        Executables are cached per process (by artifact SHA-256) and on disk
+        (:func:`enable_compile_cache`).
         """
         names = tuple(self.exported) if names is None else tuple(names)
+        enable_compile_cache()
         for name in names:
             if name not in self.exported:
                 raise BundleError(f"bundle {str(self.path)!r} has no kernel {name!r}")
@@ -227,6 +230,27 @@ class Bundle:
         if name not in self.exported:
             raise BundleError(f"bundle {str(self.path)!r} has no kernel {name!r}")
         return self.compile([name])[name]
+
+
+def enable_compile_cache() -> str | None:
+    """Persistent XLA cache for bundle executables: ``$JAXTELE_XLA_CACHE`` (default
+    ``~/.cache/jaxtele/xla``; ``off`` disables; an already configured JAX cache dir wins).
+
+    A robot restart then loads the compiled kernels in about a second instead of compiling
+    them again (tens of seconds on a small CPU). Returns the cache dir or None.
+    """
+    path = os.environ.get("JAXTELE_XLA_CACHE", str(Path.home() / ".cache" / "jaxtele" / "xla"))
+    if path.lower() in ("off", "0", "none", ""):
+        return None
+    try:
+        if jax.config.jax_compilation_cache_dir:
+            return jax.config.jax_compilation_cache_dir
+        Path(path).mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    except (AttributeError, OSError):  # pragma: no cover - old jax / read-only home
+        return None
+    return path
 
 
 def _err(path: Path, msg: str):
