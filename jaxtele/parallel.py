@@ -103,6 +103,28 @@ def sharded_map(f: Callable, *args: Any, in_axes=0, mesh: Mesh | None = None,
     return jax.tree_util.tree_map(lambda x: x[:n], out)
 
 
+def shard_batch(tree: Any, mesh: Mesh | None = None) -> Any:
+    """Place every array leaf of ``tree`` with its leading (batch) axis split over the devices.
+
+    For code that is already ``jit(vmap(...))`` inside (the trial runners): jit follows the input
+    sharding, so the batch runs SPMD over all devices with no change to the kernel. A leaf whose
+    leading size is not a multiple of the device count (or a single device) is left as it is:
+    the computation is then replicated, still correct. Same inputs -> same per-example results.
+    """
+    mesh = mesh or batch_mesh()
+    n_dev = mesh.devices.size
+    if n_dev == 1:
+        return tree
+    shard = NamedSharding(mesh, P(BATCH_AXIS))
+
+    def put(x):
+        if not hasattr(x, "shape") or np.ndim(x) == 0 or np.shape(x)[0] % n_dev:
+            return x
+        return jax.device_put(x, shard)
+
+    return jax.tree_util.tree_map(put, tree)
+
+
 _CACHE: dict = {}
 
 

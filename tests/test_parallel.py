@@ -29,7 +29,14 @@ _SCRIPT = textwrap.dedent("""
     r = jnp.float32(0.9)
     ref_mc = jax.jit(jax.vmap(trial, in_axes=(0, None)))(keys, r)
     out_mc = sharded_map(trial, keys, r, in_axes=(0, None))
-    print(json.dumps({"same_fk": same_fk, "same_mc": bool(jnp.array_equal(ref_mc, out_mc)),
+    # 3) shard_batch: inputs placed sharded, an existing jit(vmap) kernel follows the sharding
+    from jaxtele.parallel import shard_batch
+    f = jax.jit(jax.vmap(trial, in_axes=(0, None)))
+    ks = shard_batch(keys[:4096])
+    out_sb = f(ks, r)
+    sharded = len(out_sb.sharding.device_set) == 8
+    same_sb = bool(jnp.array_equal(out_sb, ref_mc[:4096]))
+    print(json.dumps({"same_sb": same_sb, "sb_sharded": sharded, "same_fk": same_fk, "same_mc": bool(jnp.array_equal(ref_mc, out_mc)),
                       "rate": float(out_mc.mean()), "shape": list(out[2].shape),
                       "devices": device_summary()["n_devices"]}))
 """)
@@ -45,7 +52,7 @@ def test_sharded_equals_unsharded_on_8_cpu_devices():
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["devices"] == 8
     assert out["shape"] == [1003, 6, 7]
-    assert out["same_fk"] and out["same_mc"]
+    assert out["same_fk"] and out["same_mc"] and out["same_sb"] and out["sb_sharded"]
     assert 0.0 < out["rate"] < 1.0  # the check is not vacuous
 
 
