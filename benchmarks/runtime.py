@@ -128,6 +128,8 @@ def main():
     n_calls = 300 if args.quick else 2000
     loop_s = 3.0 if args.quick else 10.0
 
+    # cold compiles are measured: no persistent XLA cache (unless JAXTELE_XLA_CACHE is set)
+    os.environ.setdefault("JAXTELE_XLA_CACHE", "off")
     import jax
 
     jax.config.update("jax_cpu_enable_async_dispatch", False)
