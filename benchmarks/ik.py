@@ -90,12 +90,10 @@ def ours_batched(task, q0, P, R, reps):
         args = (jnp.asarray(q0, jnp.float32), jnp.asarray(P, jnp.float32),
                 jnp.asarray(R, jnp.float32))
     t = time.perf_counter()
-    c = f.lower(*args).compile()
-    compile_s = time.perf_counter() - t
-    res = c(*args)
-    jax.block_until_ready(res)
-    run_s = best_time(lambda: jax.block_until_ready(c(*args)), reps)
-    return res, run_s, compile_s
+    res = jax.block_until_ready(f(*args))          # first call: trace + compile + run
+    first_s = time.perf_counter() - t
+    run_s = best_time(lambda: jax.block_until_ready(f(*args)), reps)
+    return res, run_s, max(first_s - run_s, 0.0)
 
 
 def ours_latency(task, q0, P, R, n):
@@ -109,15 +107,15 @@ def ours_latency(task, q0, P, R, n):
         args = lambda i: (jnp.asarray(q0[i], jnp.float32), jnp.asarray(P[i], jnp.float32),
                           jnp.asarray(R[i], jnp.float32))
     t = time.perf_counter()
-    c = f.lower(*args(0)).compile()
+    jax.block_until_ready(f(*args(0)))
     compile_s = time.perf_counter() - t
-    jax.block_until_ready(c(*args(0)))
+    for i in range(min(n, 20)):                       # warm the dispatch path
+        jax.block_until_ready(f(*args(i)))
     ts, qs = [], []
     for i in range(n):
-        a = args(i)
-        jax.block_until_ready(a)
+        a = jax.block_until_ready(args(i))
         t = time.perf_counter()
-        r = c(*a)
+        r = f(*a)                                     # jit's C++ fast path (not Compiled.__call__)
         jax.block_until_ready(r)
         ts.append(time.perf_counter() - t)
         qs.append(np.asarray(r.q))
@@ -181,7 +179,7 @@ def peer_latency(task, P, R, n):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="batches 1 and 1000 only, fewer repeats")
-    ap.add_argument("--peer-max-batch", type=int, default=10_000,
+    ap.add_argument("--peer-max-batch", type=int, default=1000,
                     help="largest batch given to pytorch-kinematics (it is slow on CPU)")
     ap.add_argument("--out", default=str(RESULTS / "ik.json"))
     args = ap.parse_args(argv)

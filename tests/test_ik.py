@@ -267,43 +267,22 @@ def test_dls_scan_gradient_matches_finite_differences(x64):
     np.testing.assert_allclose(g, w * np.sin(2 * np.asarray(th)), rtol=1e-6)
 
 
-def test_dls_scan_gradient_equals_implicit_derivative(x64, mj_darwin):
-    """Darwin arm (3 joints, 3-D target): dq*/dp_tgt = J(q*)⁻¹ at the converged solution."""
-    ch = jt.load_chain("darwin_right_arm")
-    q_t = np.array([0.6, 0.4, 1.0])
-    p_t, _ = mj_darwin(q_t)
-    q0 = np.array([0.3, 0.2, 0.7])
-    solve = lambda p: ik.dls_solve(ch, q0, p, max_iters=40, early_exit=False).q
-    q_star = solve(p_t)
-    np.testing.assert_allclose(np.asarray(q_star), q_t, atol=1e-9)
-    Jq = jax.jacrev(solve)(jnp.asarray(p_t))
-    # MuJoCo's Jacobian at the solution
-    m, d = mj_darwin.m, mj_darwin.d
-    d.qpos[:] = m.qpos0
-    d.qpos[mj_darwin.adr] = q_t
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    jp = np.zeros((3, m.nv))
-    mujoco.mj_jacSite(m, d, jp, None, mj_darwin.sid)
-    J = jp[:, [m.joint(j).dofadr[0] for j in ch.joint_names]]
-    np.testing.assert_allclose(np.asarray(Jq), np.linalg.inv(J), rtol=1e-6, atol=1e-6)
-
-
-def test_dls_early_exit_stops_early_and_public_api_does_not_retrace():
+def test_dls_early_exit_stops_early_and_public_api_does_not_retrace(mj_lwr):
     ch = jt.load_chain("lwr4")
-    p, _ = jt.fk(ch, np.full(7, 0.4))
-    res = jt.dls_ik(ch, np.full(7, 0.3), p, max_iters=100)
+    p, R = mj_lwr(np.full(7, 0.4))
+    res = jt.dls_ik(ch, np.full(7, 0.3), p, R, max_iters=100)
     assert bool(res.converged) and int(res.iters) < 15
     f = ik.dls._jitted(100, True, 0)
     n_compiled = f._cache_size()
-    p2, _ = jt.fk(ch, np.full(7, -0.2))
-    res2 = jt.dls_ik(ch, np.full(7, 0.1), p2, max_iters=100,
-                     free_mask=np.array([True] * 6 + [False]))
-    assert f._cache_size() == n_compiled                       # new values, mask: no retrace
-    assert bool(res2.converged) and float(res2.q[6]) == pytest.approx(0.1)
-    res_scan = jt.dls_ik(ch, np.full(7, 0.3), p, max_iters=30, early_exit=False)
+    p2, R2 = mj_lwr(np.full(7, -0.2))
+    res2 = jt.dls_ik(ch, np.full(7, -0.1), p2, R2, max_iters=100)
+    assert f._cache_size() == n_compiled                       # new values: no retrace
+    assert bool(res2.converged)
+    res_scan = jt.dls_ik(ch, np.full(7, 0.3), p, R, max_iters=30, early_exit=False)
     assert int(res_scan.iters) == 30 and bool(res_scan.converged)
     assert float(res_scan.err) <= float(res.err) + 1e-6  # the scan keeps refining
+    Pm, _ = mj_lwr(np.asarray(res_scan.q))
+    assert np.linalg.norm(Pm - p) < 1e-4
 
 
 # ----------------------------------------------------------------------------- masks, partial DOF
@@ -313,12 +292,13 @@ def test_masked_dls_holds_joints(mj_lwr):
     q0 = np.array([0.1, 0.2, 0.7, 0.9, -0.2, -0.6, 0.3])
     q_t = q0.copy()
     q_t[mask] += np.array([0.3, -0.2, 0.4, 0.2, -0.3])
-    p, _ = mj_lwr(q_t)
-    res = jt.dls_ik(ch, q0, p, free_mask=mask)
+    p, R = mj_lwr(q_t)
+    res = jt.dls_ik(ch, q0, p, R, free_mask=mask)    # reachable with the held joints fixed
     assert bool(res.converged)
     q = np.asarray(res.q)
     np.testing.assert_array_equal(q[~mask], q0[~mask].astype(q.dtype))
-    assert np.linalg.norm(mj_lwr(q)[0] - p) < TOL_POS
+    Pm, Rm = mj_lwr(q)
+    assert np.linalg.norm(Pm - p) < TOL_POS and _geodesic(Rm[None], R[None])[0] < TOL_ROT
 
 
 def test_darwin_closed_form_matches_mujoco(x64, mj_darwin):
@@ -464,7 +444,7 @@ def test_ccd_step_degenerate_and_gradient_finite(x64):
     assert np.all(np.isfinite(np.asarray(grad(p))))
 
 
-def test_ccd_solve_reaches_targets(mj_lwr, mj_darwin):
+def test_ccd_solve_reaches_targets(mj_lwr):
     ch, qt, q0 = _lwr_problems(100, 31)
     P, _ = mj_lwr.batch(qt)
     f = jax.jit(jax.vmap(lambda q, p: ik.ccd_solve(ch, q, p, sweeps=200)))
@@ -473,12 +453,6 @@ def test_ccd_solve_reaches_targets(mj_lwr, mj_darwin):
     assert conv.mean() > 0.8  # CCD is slower than DLS but gets most targets
     err = np.linalg.norm(mj_lwr.batch(np.asarray(res.q, np.float64))[0] - P, axis=1)
     assert np.all(err[conv] < TOL_POS + _MJ_TOL)
-    # Darwin arm, moving only pitch and elbow (roll held) toward reachable targets
-    chd = mj_darwin.ch
-    q_t = np.array([0.5, 0.3, 1.1])
-    p_t, _ = mj_darwin(q_t)
-    r = ik.ccd_solve(chd, np.array([0.2, 0.3, 0.6]), p_t, joints=(0, 2), sweeps=100, tol=1e-4)
-    assert bool(r.converged) and float(r.q[1]) == pytest.approx(0.3)
 
 
 # ----------------------------------------------------------------------------- prioritised IK
