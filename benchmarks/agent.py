@@ -140,6 +140,13 @@ def main(argv=None):
     techs = list(ar.TECHNIQUES) if args.all else ["NO_DOF_JIT", "ONE_DOF", "TWO_DOF"]
     P, s, o = scene()
     rows = []
+    null = jax.jit(lambda x: x + 1.0)
+    x0 = jnp.zeros((2, 3))
+    jax.block_until_ready(null(x0))
+    us0 = best_us(lambda: null(x0), args.calls, args.repeats)
+    rows.append({"kernel": "reference: null jitted call (x + 1), machine load", "compile_s": 0.0,
+                 "us_per_tick": us0})
+    print(f"{rows[-1]['kernel']:<44} {'':17}{us0:8.1f} us/call", flush=True)
     for t in techs:
         c, us = bench_packed(t, P, s, o, args.calls, args.repeats)
         rows.append({"kernel": f"jaxtele agent_step {t} (packed)", "compile_s": c, "us_per_tick": us})
@@ -165,7 +172,7 @@ def main(argv=None):
            "date": "2026-12-12", "jax": jax.__version__, "mujoco": mujoco.__version__,
            "ik_iters": IK_ITERS, "rows": rows, "worst_packed_us": worst,
            "target_us": 100.0, "meets_target": bool(worst < 100.0),
-           "ratio_peer_over_worst_packed": us_peer / worst}
+           "ratio_peer_over_worst_packed": us_peer / worst, "null_call_us": us0}
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "agent.json").write_text(json.dumps(res, indent=2))
     lines = ["## Assistive agent tick (seed 1), both arms", "",
@@ -178,8 +185,10 @@ def main(argv=None):
             "agent_ticks_per_s" in r) else ""
         lines.append(f"| {r['kernel']} | {r['compile_s']:.1f} | {us:.1f}{extra} |")
     lines += ["", f"Worst packed tick {worst:.1f} µs (target < 100 µs: "
-              f"{'met' if worst < 100 else 'NOT met'}); the MuJoCo C + NumPy kinematic core "
-              f"alone is {us_peer / worst:.1f}x the full jitted tick.", ""]
+              f"{'met' if worst < 100 else 'NOT met'} in this run); the MuJoCo C + NumPy "
+              f"kinematic core alone is {us_peer / worst:.1f}x the full jitted tick. A null "
+              f"jitted call took {us0:.1f} µs in the same run (a few µs on an idle core): the "
+              "sandbox was heavily loaded, so absolute times are upper bounds; quote ratios.", ""]
     (OUT / "agent.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return res

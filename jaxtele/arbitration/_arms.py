@@ -34,6 +34,7 @@ from jaxtele.arbitration._gates import safe_atan2, safe_norm
 from jaxtele.kinematics import Chain, fk, fk_jacobian, load_chain
 
 MAX_STEP_RAD = 0.5  # per-iteration joint step clamp of the DLS (rad)
+UNROLL = True  # unrolled DLS iterations: a CPU while-loop costs ~3x the tick; compiles slower
 
 
 @functools.lru_cache(maxsize=1)
@@ -141,7 +142,7 @@ def dls_fixed(chain: Chain, q0, target, mask, damping_m, iters: int, normal=None
         q = jnp.clip(q + jnp.clip(dq, -MAX_STEP_RAD, MAX_STEP_RAD), chain.lower, chain.upper)
         return q, safe_norm(e)
 
-    q, errs = jax.lax.scan(body, q0, None, length=iters)
+    q, errs = jax.lax.scan(body, q0, None, length=iters, unroll=UNROLL)
     err_end = safe_norm(W @ (target - fk(chain, q)[0]))
     return q, jnp.concatenate([errs, err_end[None]])
 

@@ -67,7 +67,7 @@ from jaxtele.arbitration.geometry import Faces, jit_gate, jit_terms, locality, r
 from jaxtele.errors import UnknownNameError
 
 TECHNIQUES = ("FREE", "NO_DOF", "NO_DOF_JIT", "ONE_DOF", "TWO_DOF")
-IK_ITERS = 10  # static DLS iteration count per tick (the traced budget ik_budget_iters <= this)
+IK_ITERS = 6  # static DLS iteration count per tick (the traced budget ik_budget_iters <= this)
 
 
 
@@ -193,7 +193,7 @@ _DEFAULTS = dict(
     turn_yaw_rad=0.25, turn_gain_1_s=1.2, turn_max_rad_s=0.6,
     interp_rate_rad_s=2.0,     # 0.2 rad in 0.1 s: blends with a user's reach
     recal_rate_1_s=0.5,        # 2 s back to user space (Fig. 4 "slowly")
-    ik_budget_iters=8.0, ik_tol_m=0.005, ik_damping_m=0.02,
+    ik_budget_iters=5.0, ik_tol_m=0.005, ik_damping_m=0.02,
     temp_dist_m=0.004, temp_cos=0.02, temp_dot=0.1, temp_angle_rad=0.05, temp_speed_m_s=0.005,
     temp_time_s=0.03, temp_contact=0.1,
 )

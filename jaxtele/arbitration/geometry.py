@@ -121,7 +121,7 @@ def plank_faces(center, yaw, size, which: str = "sides") -> Faces:
     return Faces(jnp.stack(cs), jnp.stack(ns), jnp.stack(us), jnp.stack(vs), jnp.stack(hs))
 
 
-RAY_SAMPLES = 16  # static: samples along the ray segment, plus the exact plane crossing
+RAY_SAMPLES = 8  # static: samples along the ray segment, plus the exact plane crossing
 
 
 class RayHit(NamedTuple):
