@@ -70,6 +70,8 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
     plank = _need("jaxtele.sim.plank")
     from jaxtele.tuning.studies import AvateeringOutcome
 
+    plank.plank_scene()
+    plank.plank_mjx_model()  # build the (cached) MJX model eagerly: inside jit it would cache a tracer
     tries = int(design.attempt.max()) + 1
     users = users_mod.sample_users(jax.random.PRNGKey(user_seed), n_users, AVATEERING_POPULATION)
     key = jax.random.PRNGKey(seed)
@@ -128,6 +130,8 @@ def handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_si
     from jaxtele.tuning.designs import SPEED_FACTORS
     from jaxtele.tuning.studies import MEASURES, HandoverOutcome
 
+    H.handover_scene()
+    H.handover_mjx_model()  # eager, see plank_runner
     pp = partners_mod.sample_partners(jax.random.PRNGKey(partner_seed), n_partners)
     idx = design.posture.astype(np.int64) * n_partners + design.partner
     N = design.n
