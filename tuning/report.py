@@ -21,7 +21,7 @@ def _p(v) -> str:
 def avateering_table(res: dict) -> str:
     lines = [f"Avateering study: {res['design']['users']} users x {res['design']['tries']} tries x "
              f"{len(res['techniques'])} techniques = {res['n']} trials "
-             f"({res['timing']['seconds']:.1f} s, {res['timing']['trials_per_s']:.1f} trials/s)",
+             f"({res['timing']['seconds']:.1f} s, {res['timing']['trials_per_s']:.3g} trials/s)",
              f"{'technique':<12}{'grasp':>8}{'(users m±sd)':>16}{'release|grasp':>15}"
              f"{'(users m±sd)':>16}{'n':>7}"]
     for name, t in res["techniques"].items():
@@ -44,6 +44,13 @@ def avateering_table(res: dict) -> str:
             lines.append(f"  {pt['a']} vs {pt['b']}: t({pt['df']}) = {_f(pt['t'], '{:.3f}')}, "
                          f"p = {_p(pt['p'])} (Holm threshold {pt['threshold']:.5f}) "
                          f"{'significant' if pt['significant'] else 'n.s.'}")
+    ra = tests["release"]["anova"]
+    lines.append(f"release RM-ANOVA: F({ra.get('df1')},{ra.get('df2')}) = "
+                 f"{_f(ra.get('F'), '{:.3f}')}, p = {_p(ra.get('p'))}")
+    for pt in tests["release"]["pairwise"]:
+        if "FREE" in (pt["a"], pt["b"]):
+            lines.append(f"  release {pt['a']} vs {pt['b']}: t({pt['df']}) = {_f(pt['t'], '{:.3f}')}, "
+                         f"p = {_p(pt['p'])} {'significant (Holm)' if pt['significant'] else 'n.s.'}")
     if "grasp_ratio_vs_free" in res:
         lines.append("  grasp rate / FREE: " + ", ".join(
             f"{k} {_f(v, '{:.2f}')}x" for k, v in res["grasp_ratio_vs_free"].items()))
@@ -53,7 +60,7 @@ def avateering_table(res: dict) -> str:
 def handover_table(res: dict) -> str:
     lines = [f"Handover study (R->H): {res['design']['partners']} partners x 3 postures x "
              f"{res['n'] // max(1, 3 * res['design']['partners'])} trials = {res['n']} trials "
-             f"({res['timing']['seconds']:.1f} s, {res['timing']['trials_per_s']:.1f} trials/s)",
+             f"({res['timing']['seconds']:.1f} s, {res['timing']['trials_per_s']:.3g} trials/s)",
              f"overall success {res['n_success']}/{res['n']} = {_f(res['success_rate'])}; "
              f"base condition {res['base']['success']}/{res['base']['n']} = {_f(res['base']['rate'])}",
              "Table I (per posture):   " + "  ".join(
