@@ -16,8 +16,10 @@ below the crate top ends the trial and is classified from where it fell (see
 :mod:`jaxtele.sim.plank`).
 
 **Handover scene** (seed 2 §IV). The KUKA LWR4+ with its two-finger hand, a flashlight-sized
-object (a capsule: MJX has no cylinder–box collision; radius 2 cm, length 18 cm, 150 g) and the
-human hand as a mocap body following the partner trajectory. The human holds the object through a
+object (150 g) and the
+human hand as a mocap body following the partner trajectory. The object is a square-section bar
+(4 x 4 x 18 cm): MJX has no cylinder-box collision, and a capsule between box pads measured
+~0.8 s per batched MJX step on this CPU against ~1 ms for box-box, so box it is. The human holds the object through a
 weld equality (``human_grip``) toggled with ``eq_active``; the robot holds it by friction between the
 finger pads (explicit pairs). Only the pads touch the object.
 
@@ -194,8 +196,8 @@ def handover_spec(layout: HandoverLayout = HANDOVER_LAYOUT, iterations: int = 10
     _attach(spec, lwr, frame)
     obj = wb.add_body(name="object", pos=[0.6, 0.0, 0.4])
     obj.add_freejoint(name="object_free")
-    obj.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                 fromto=[-L.obj_half_len, 0, 0, L.obj_half_len, 0, 0], size=[L.obj_radius, 0, 0],
+    obj.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_BOX,
+                 size=[L.obj_half_len + L.obj_radius, L.obj_radius, L.obj_radius],
                  mass=L.obj_mass, rgba=[0.9, 0.8, 0.1, 1], contype=0, conaffinity=0)
     hand = wb.add_body(name="human_hand", pos=[0.7, 0.0, 0.4], mocap=True)
     hand.add_geom(name="human_hand_geom", type=mujoco.mjtGeom.mjGEOM_SPHERE,
