@@ -107,7 +107,10 @@ def handover_scene(layout: HandoverLayout = HANDOVER_LAYOUT) -> HandoverScene:
 
 @functools.lru_cache(maxsize=4)
 def handover_mjx_model(layout: HandoverLayout = HANDOVER_LAYOUT):
-    return mjx.put_model(handover_scene(layout).m)
+    # cached: build concrete device arrays even when first called inside a jit trace
+    # (otherwise the cache would keep leaked tracers)
+    with jax.ensure_compile_time_eval():
+        return mjx.put_model(handover_scene(layout).m)
 
 
 @functools.lru_cache(maxsize=4)

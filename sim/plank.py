@@ -89,7 +89,10 @@ def plank_scene(layout: PlankLayout = PLANK_LAYOUT) -> PlankScene:
 @functools.lru_cache(maxsize=4)
 def plank_mjx_model(layout: PlankLayout = PLANK_LAYOUT):
     """The plank scene on the JAX device (``mjx.Model``), cached."""
-    return mjx.put_model(plank_scene(layout).m)
+    # cached: build concrete device arrays even when first called inside a jit trace
+    # (otherwise the cache would keep leaked tracers)
+    with jax.ensure_compile_time_eval():
+        return mjx.put_model(plank_scene(layout).m)
 
 
 def initial_qpos(scene: PlankScene, q_arms) -> np.ndarray:
