@@ -287,6 +287,12 @@ def _rotation(axis, angle):
     ])
 
 
+def _mm(a, b):
+    """3x3 products at full float32 precision: on GPUs the default matmul precision is TF32
+    (10-bit mantissa), which measured 1.2e-3 errors in the Jacobian on an H100."""
+    return jnp.matmul(a, b, precision=jax.lax.Precision.HIGHEST)
+
+
 def _check_q(chain: Chain, q, name: str = "q"):
     if not isinstance(chain, Chain):
         raise TypeError(f"expected a jaxtele Chain, got {type(chain).__name__}")
@@ -302,18 +308,18 @@ def _joint_frames(chain: Chain, q):
     R = jnp.eye(3, dtype=dtype)
     anchors, axes = [], []
     for i, jt in enumerate(chain.joint_types):
-        p = p + R @ chain.pre_pos[i]
-        R = R @ chain.pre_rot[i]
+        p = p + _mm(R, chain.pre_pos[i])
+        R = _mm(R, chain.pre_rot[i])
         a = chain.axis[i]
         dq = q[i] - chain.qpos0[i]
         anchors.append(p)
-        axes.append(R @ a)
+        axes.append(_mm(R, a))
         if jt == HINGE:
-            R = R @ _rotation(a, dq)
+            R = _mm(R, _rotation(a, dq))
         else:
-            p = p + (R @ a) * dq
-    p = p + R @ chain.pre_pos[-1]
-    R = R @ chain.pre_rot[-1]
+            p = p + _mm(R, a) * dq
+    p = p + _mm(R, chain.pre_pos[-1])
+    R = _mm(R, chain.pre_rot[-1])
     return jnp.stack(anchors), jnp.stack(axes), p, R
 
 
@@ -350,18 +356,18 @@ def link_frames(chain: Chain, q) -> tuple[jax.Array, jax.Array]:
     R = jnp.eye(3, dtype=dtype)
     ps, Rs = [], []
     for i, jt in enumerate(chain.joint_types):
-        p = p + R @ chain.pre_pos[i]
-        R = R @ chain.pre_rot[i]
+        p = p + _mm(R, chain.pre_pos[i])
+        R = _mm(R, chain.pre_rot[i])
         a = chain.axis[i]
         dq = q[i] - chain.qpos0[i]
         if jt == HINGE:
-            R = R @ _rotation(a, dq)
+            R = _mm(R, _rotation(a, dq))
         else:
-            p = p + (R @ a) * dq
+            p = p + _mm(R, a) * dq
         ps.append(p)
         Rs.append(R)
-    p = p + R @ chain.pre_pos[-1]
-    R = R @ chain.pre_rot[-1]
+    p = p + _mm(R, chain.pre_pos[-1])
+    R = _mm(R, chain.pre_rot[-1])
     ps.append(p)
     Rs.append(R)
     return jnp.stack(ps), jnp.stack(Rs)
@@ -396,7 +402,7 @@ def ee_velocity(chain: Chain, q, qdot) -> tuple[jax.Array, jax.Array]:
     """Site linear and angular velocity ``(v (3,), ω (3,)) = J(q) q̇`` in the world frame."""
     check_shape("qdot", qdot, (chain.n,))
     J = jacobian(chain, q)
-    tw = J @ jnp.asarray(qdot, J.dtype)
+    tw = _mm(J, jnp.asarray(qdot, J.dtype))
     return tw[:3], tw[3:]
 
 
