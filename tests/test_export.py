@@ -33,6 +33,8 @@ from jaxtele.export import (
 from jaxtele.export.config import config_with_units
 
 REPO = Path(__file__).resolve().parents[1]
+# as `jaxtele run` does: execute kernels on the calling thread (must precede the CPU client)
+jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 
 _SHARED: dict = {}

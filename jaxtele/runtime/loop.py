@@ -514,6 +514,7 @@ def run(bundle, source: str = "synthetic", sinks=("mujoco",), *, mode: str = "au
     from jaxtele.runtime.sources import bind_udp, open_source
 
     # execute kernels on the calling thread: no hand-off to XLA's dispatch thread per tick
+    # (fully effective when set before the process's first JAX computation, as in `jaxtele run`)
     jax.config.update("jax_cpu_enable_async_dispatch", False)
     b = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
     cfg = b.config
