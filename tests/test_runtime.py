@@ -333,6 +333,7 @@ def test_cli_synthetic_10s_and_log_replay(bundle, tmp_path):
                         "H2R_GRASP", "RETURN", "IDLE_WITH_OBJECT"]
     r = replay_log(log, bundle)
     assert r["equal"] and r["ticks"] == 1000 and r["max_abs_diff"] == 0.0
+    assert main(["replay-log", str(log), "--bundle", str(bundle.path)]) == 0
     # a tampered log does not replay
     lines = log.read_text().splitlines()
     rec = json.loads(lines[500])
@@ -340,6 +341,7 @@ def test_cli_synthetic_10s_and_log_replay(bundle, tmp_path):
     lines[500] = json.dumps(rec)
     log.write_text("\n".join(lines) + "\n")
     assert replay_log(log, bundle)["mismatches"] == 1
+    assert main(["replay-log", str(log)]) == 2  # bundle from the log header; one-line error
     # p99 < 2 ms and no deadline misses are asserted on a quiet machine only: on this shared
     # 2-core VM other jobs and the hypervisor (CPU steal, /proc/stat) delay wake-ups by tens of
     # ms, which no scheduling inside the process can remove (SCHED_FIFO is requested anyway).
