@@ -96,6 +96,20 @@ def ours_batched(task, q0, P, R, reps):
     return res, run_s, max(first_s - run_s, 0.0)
 
 
+def ours_compacted(task, q0, P, R, reps):
+    ch = jt.load_chain("lwr4").astype(jnp.float32)
+    kw = OURS[task]
+    q0 = jnp.asarray(q0, jnp.float32)
+    P = jnp.asarray(P, jnp.float32)
+    R = jnp.asarray(R, jnp.float32) if task == "full_pose" else None
+    run = lambda: jax.block_until_ready(ik.dls_solve_batch(ch, q0, P, R, **kw))
+    t = time.perf_counter()
+    res = run()
+    first_s = time.perf_counter() - t
+    run_s = best_time(run, reps)
+    return res, run_s, max(first_s - run_s, 0.0)
+
+
 def ours_latency(task, q0, P, R, n):
     ch = jt.load_chain("lwr4").astype(jnp.float32)
     kw = OURS[task]
@@ -222,12 +236,19 @@ def main(argv=None):
             latency_us_p50=float(np.median(ts) * 1e6))
         for b in batches:
             reps = 3 if b >= 10_000 else 5
-            res, run_s, comp = ours_batched(task, q0[:b], P[:b], R[:b], reps)
+            res, run_s, comp = ours_compacted(task, q0[:b], P[:b], R[:b], reps)
             ok = mj.success(res.q, P[:b], Rt[:b] if Rt is not None else None)
             add("jaxtele", task, b, run_s, ok.mean(), compile_s=comp,
+                form="dls_solve_batch (host compaction of restarts)",
                 reported_converged=float(np.mean(np.asarray(res.converged))),
                 iters_median=float(np.median(np.asarray(res.iters))),
                 iters_max=int(np.max(np.asarray(res.iters))))
+            if b <= 1000:
+                res, run_s, comp = ours_batched(task, q0[:b], P[:b], R[:b], reps)
+                ok = mj.success(res.q, P[:b], Rt[:b] if Rt is not None else None)
+                add("jaxtele-vmap", task, b, run_s, ok.mean(), compile_s=comp,
+                    form="jit(vmap(dls_solve)), one while_loop",
+                    iters_max=int(np.max(np.asarray(res.iters))))
             if b <= args.peer_max_batch:
                 qp, run_s, iters = peer_batched(task, P[:b], R[:b], 1 if b >= 10_000 else 2)
                 ok = mj.success(qp, P[:b], Rt[:b] if Rt is not None else None)
@@ -237,7 +258,8 @@ def main(argv=None):
     for task in ("position", "full_pose"):
         for b in [1] + batches:
             o = [r for r in rows if r["solver"] == "jaxtele" and r["task"] == task and r["batch"] == b]
-            p = [r for r in rows if r["solver"] != "jaxtele" and r["task"] == task and r["batch"] == b]
+            p = [r for r in rows if r["solver"] == "pytorch-kinematics" and r["task"] == task
+                 and r["batch"] == b]
             if o and p:
                 ratios[f"{task}@{b}"] = o[0]["solves_per_s"] / p[0]["solves_per_s"]
     for k, v in ratios.items():

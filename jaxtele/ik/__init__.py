@@ -14,7 +14,14 @@
 
 from jaxtele.ik.ccd import ccd_solve, ccd_step, ccd_step_in_plane
 from jaxtele.ik.darwin import darwin_partial_ik, darwin_pitch_ik
-from jaxtele.ik.dls import IKResult, dls_ik, dls_solve, dls_step, select_or_fallback
+from jaxtele.ik.dls import (
+    IKResult,
+    dls_ik,
+    dls_solve,
+    dls_solve_batch,
+    dls_step,
+    select_or_fallback,
+)
 from jaxtele.ik.linalg import adaptive_pinv, damped_pinv, sigma_damping, sigma_min, spd_solve
 from jaxtele.ik.prioritized import (
     drift_corrected_setpoints,
@@ -25,7 +32,7 @@ from jaxtele.ik.prioritized import (
 
 __all__ = [
     "IKResult", "adaptive_pinv", "ccd_solve", "ccd_step", "ccd_step_in_plane", "damped_pinv",
-    "darwin_partial_ik", "darwin_pitch_ik", "dls_ik", "dls_solve", "dls_step",
+    "darwin_partial_ik", "darwin_pitch_ik", "dls_ik", "dls_solve", "dls_solve_batch", "dls_step",
     "drift_corrected_setpoints", "handover_joint_velocity", "prioritized_ik",
     "select_or_fallback", "sigma_damping", "sigma_min", "spd_solve", "task_stack",
 ]

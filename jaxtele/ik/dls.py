@@ -173,7 +173,8 @@ def dls_solve(chain: Chain, q0, target_pos, target_rot=None, free_mask=None, *,
         else:
             seeds = q0c[None, :]
     else:
-        seeds = jnp.clip(jnp.asarray(seeds, dtype), chain.lower, chain.upper)
+        seeds = jnp.clip(jnp.asarray(seeds, dtype), jnp.asarray(chain.lower, dtype)[None, :],
+                         jnp.asarray(chain.upper, dtype)[None, :])
         seeds = jnp.where(mask[None, :], seeds, q0c[None, :])
     n_seeds = seeds.shape[0]
     budget = max_iters * n_seeds
@@ -320,3 +321,75 @@ def _jitted(max_iters, early_exit, restarts):
 def select_or_fallback(result: IKResult, q_user):
     """Seed 1's contract: the IK solution when it converged, else the user's input ``q_user``."""
     return jnp.where(result.converged, result.q, jnp.asarray(q_user, result.q.dtype))
+
+
+_BATCH_JIT: dict = {}
+
+
+def _batch_kernel(full: bool, seeded: bool, max_iters: int, static_kw: tuple):
+    k = (full, seeded, max_iters, static_kw)
+    f = _BATCH_JIT.get(k)
+    if f is None:
+        kw = dict(static_kw)
+
+        def one(chain, q0, p, r, seeds, tol, rot_tol):
+            return dls_solve(chain, q0, p, r if full else None, max_iters=max_iters, tol=tol,
+                             rot_tol=rot_tol, seeds=seeds if seeded else None, **kw)
+
+        f = jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0 if full else None,
+                                           0 if seeded else None, None, None)))
+        _BATCH_JIT[k] = f
+    return f
+
+
+def dls_solve_batch(chain: Chain, q0, target_pos, target_rot=None, *, max_iters: int = 14,
+                    restarts: int = 6, tol=1e-3, rot_tol=1e-2, key=None, min_bucket: int = 16,
+                    damping=DAMPING, max_step=MAX_STEP, rot_weight=ROT_WEIGHT) -> IKResult:
+    """Batched DLS with host-side compaction of the restarts (throughput form, not jittable).
+
+    Same result semantics as ``vmap(dls_solve)`` with ``restarts``, but cheaper: under ``vmap`` a
+    ``while_loop`` runs until its *slowest* member stops, so one problem that needs all its
+    restarts makes the whole batch pay ``(restarts + 1) · max_iters`` iterations. Here phase 1
+    solves every problem from its q0 (``max_iters`` iterations); phase 2 gathers the few that did
+    not converge (padded to a power-of-two bucket ≥ ``min_bucket`` to bound recompilation) and
+    solves them from ``restarts`` random seeds. Per problem the iteration budget is the same.
+
+    Args: ``q0`` (B, n), ``target_pos`` (B, 3), ``target_rot`` (B, 3, 3) or None; the rest as
+    :func:`dls_ik`. Returns a batched :class:`IKResult` (leading axis B).
+    """
+    q0 = jnp.asarray(q0)
+    target_pos = jnp.asarray(target_pos)
+    B, n = q0.shape
+    if target_pos.shape != (B, 3):
+        from jaxtele.errors import ShapeError
+        raise ShapeError(f"target_pos: expected shape ({B}, 3), got {target_pos.shape}")
+    full = target_rot is not None
+    skw = (("damping", float(damping)), ("max_step", float(max_step)),
+           ("rot_weight", float(rot_weight)))
+    r = jnp.asarray(target_rot) if full else None
+    res = _batch_kernel(full, False, max_iters, skw)(chain, q0, target_pos, r, None, tol, rot_tol)
+    if restarts <= 0:
+        return res
+    bad = np.flatnonzero(~np.asarray(res.converged))
+    if bad.size == 0:
+        return res
+    size = max(min_bucket, 1 << int(np.ceil(np.log2(bad.size))))
+    idx = np.concatenate([bad, np.full(size - bad.size, bad[-1])])
+    key = jax.random.PRNGKey(0) if key is None else key
+    dtype = res.q.dtype
+    lo = jnp.where(jnp.isfinite(chain.lower), chain.lower, -jnp.pi).astype(dtype)
+    hi = jnp.where(jnp.isfinite(chain.upper), chain.upper, jnp.pi).astype(dtype)
+    u = jax.random.uniform(key, (size, restarts, n), dtype=dtype)
+    seeds = lo[None, None, :] + (hi - lo)[None, None, :] * u
+    r2 = r[idx] if full else None
+    res2 = _batch_kernel(full, True, max_iters, skw)(chain, q0[idx], target_pos[idx], r2, seeds,
+                                                     tol, rot_tol)
+    k = bad.size
+    take = lambda a, b: a.at[bad].set(b[:k])
+    better = np.asarray(res2.converged[:k]) | (np.asarray(res2.err[:k]) < np.asarray(res.err[bad]))
+    pick = lambda a, b: take(a, jnp.where(
+        jnp.asarray(better).reshape((k,) + (1,) * (b.ndim - 1)), b[:k], a[bad]))
+    return IKResult(q=pick(res.q, res2.q), err=pick(res.err, res2.err),
+                    converged=pick(res.converged, res2.converged),
+                    iters=res.iters.at[bad].add(res2.iters[:k]),
+                    rot_err=pick(res.rot_err, res2.rot_err))
