@@ -22,12 +22,18 @@ Why a surrogate. MJX contacts are not reverse-mode differentiable (the constrain
   (``info["path_dev_m"]``) in cm.
 
 Loss: ``L = -mean_users (G + w_R R) + λ · mean path_dev_cm`` (``w_R = 0.5``, ``λ = 0.02``), over a
-population of synthetic users (:func:`synthetic_users`): minimum-jerk joint-space keyframe reaches
-(rest → pre-grasp → squeeze → lift → carry → release gesture) with a per-user bias of the reach
-target (the source of free-avateering misses), per-trial noise, an 8–12 Hz tremor and transport
-drift. The fitted parameters are the activation thresholds (radius, half-plane margins, field
-base and growth, dot threshold, α, speed threshold, release roll/hold), parameterised as
-``θ = θ₀ exp(z)`` (they are all positive) and clipped to ±1.5 in ``z``.
+population of synthetic users (:func:`synthetic_users`: the *same* user and Kinect models as the
+MJX evaluation, :mod:`jaxtele.sim.users`, with another seed). The soft gates' temperatures are
+scaled by ``TEMP_SCALE = 0.1`` during the fit: at the agent's default temperatures the soft
+kernel's products of many partly-open gates never activate on these users, while at 0.1× the
+soft rollout tracks the hard one. The fitted parameters are the activation thresholds (radius,
+half-plane margins, field base and growth, dot threshold, α, speed threshold, release
+roll/hold), parameterised as ``θ = θ₀ exp(z)`` (all positive), ``|z| ≤ 1.5``; parameters a
+technique does not use get zero gradient and stay put (the JIT field for the non-JIT techniques).
+
+Known limits (measured, see the issue-7 report): the surrogate's lock is rigid (no slip), so its
+release model misses the MJX drops during transport; with 8 users the loss landscape is rough
+(single trials flip) and the fit overfits the training users.
 
 Evaluation is always hard: :func:`evaluate_holdout` runs the MJX plank trials
 (:mod:`jaxtele.tuning.runners`) on users of a *different* seed with the defaults and the fitted
