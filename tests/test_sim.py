@@ -340,6 +340,31 @@ def test_noisier_users_grasp_less_under_free(scripted):
     assert g[0].sum() == 2 and g[1].sum() < g[0].sum()
 
 
+# ----------------------------------------------------------------------------- handover physics (C)
+
+
+def test_handover_scene_physics_in_c_mujoco():
+    """C MuJoCo: the fingers hold the bar by friction; a fast (step) set-point saturates a joint."""
+    sc = H.handover_scene()
+    m, d = sc.m, mujoco.MjData(sc.m)
+    d.qpos[sc.arm_qadr] = sc.q_start
+    d.qpos[sc.finger_qadr] = 0.014
+    a = sc.obj_qadr
+    d.qpos[a:a + 3], d.qpos[a + 3:a + 7] = sc.x_start, sc.quat_start
+    d.ctrl[:7], d.ctrl[7:] = sc.q_start, H.FINGER_CLOSED
+    mujoco.mj_forward(m, d)
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(d.qpos[a:a + 3] - d.site_xpos[sc.grasp_site]) < 0.01   # held 1 s
+    assert np.max(np.abs(d.actuator_force[:7]) / sc.torque_limit) < H.SAFETY_FRACTION
+    d.ctrl[1] += 0.5                     # a 0.5 rad step on joint 2 = an arbitrarily fast motion
+    ratio = 0.0
+    for _ in range(50):
+        mujoco.mj_step(m, d)
+        ratio = max(ratio, float(np.max(np.abs(d.actuator_force[:7]) / sc.torque_limit)))
+    assert ratio >= H.SAFETY_FRACTION
+
+
 # ----------------------------------------------------------------------------- MJX handover
 
 
