@@ -161,8 +161,7 @@ def main(argv=None):
     print(f"{rows[-1]['kernel']:<44} compile {c:6.1f} s   {us:8.1f} us/batch "
           f"({rate:,.0f} agent-ticks/s)", flush=True)
     q = np.asarray(s.q_cmd)
-    target = np.asarray(jax.vmap(lambda c, qq: jt.fk(c, qq)[0])(
-        _arms.arm_pair(), jnp.asarray(q + 0.05)))
+    target = np.asarray(_arms.arms_fk(jnp.asarray(q + 0.05, jnp.float32)))
     us_peer = peer_mujoco_numpy(q, target, 200, args.repeats)
     rows.append({"kernel": f"peer: MuJoCo C FK/Jac + NumPy DLS ({IK_ITERS} it, 2 arms)",
                  "compile_s": 0.0, "us_per_tick": us_peer})

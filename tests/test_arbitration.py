@@ -208,6 +208,34 @@ def test_ray_hits_match_mujoco_mj_ray(x64):
     assert n_hit > 30
 
 
+def test_arm_kinematics_and_camera_match_mujoco(x64):
+    """The agent's fused two-arm FK / Jacobian / camera ray equal MuJoCo C (mj_kinematics,
+    mj_jacSite, camera frames)."""
+    from jaxtele.arbitration import _arms
+
+    m, d = _mj()
+    rng = np.random.default_rng(5)
+    f = jax.jit(_arms.arms_fk_jacobian)
+    for _ in range(10):
+        q = rng.uniform([-2.0, -0.8, -0.3], [2.0, 1.6, 2.2], (2, 3))
+        p, R, J = f(jnp.asarray(q))
+        np.testing.assert_allclose(p, mj_ee(q), atol=1e-12)
+        mujoco.mj_forward(m, d)
+        for a, side in enumerate(("r", "l")):
+            sid = m.site(f"ee_{side}").id
+            jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jp, jr, sid)
+            cols = [m.joint(j).dofadr[0] for j in _JOINTS[a]]
+            np.testing.assert_allclose(J[a], np.concatenate([jp[:, cols], jr[:, cols]]),
+                                       atol=1e-12)
+            np.testing.assert_allclose(R[a], d.site_xmat[sid].reshape(3, 3), atol=1e-12)
+        o, dirs = _arms.camera_rays(p, R)
+        for a, side in enumerate(("r", "l")):
+            cam = d.camera(f"eye_{side}")
+            np.testing.assert_allclose(o[a], cam.xpos, atol=1e-12)
+            np.testing.assert_allclose(dirs[a], -cam.xmat.reshape(3, 3)[:, 2], atol=1e-12)
+
+
 def test_grazing_ray_acquires_the_closest_face_point(x64):
     """A forearm ray parallel to the side face, 1 cm outside it: the seed's 'or the closest point'."""
     P = ar.default_agent_params()

@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxtele.arbitration._gates import safe_atan2, safe_norm
-from jaxtele.kinematics import Chain, fk, fk_jacobian, load_chain
+from jaxtele.arbitration._gates import matmul, matvec, safe_atan2, safe_norm, vdot
+from jaxtele.kinematics import Chain, load_chain
 
 MAX_STEP_RAD = 0.5  # per-iteration joint step clamp of the DLS (rad)
 UNROLL = True  # unrolled DLS iterations: a CPU while-loop costs ~3x the tick; compiles slower
@@ -41,6 +41,7 @@ UNROLL = True  # unrolled DLS iterations: a CPU while-loop costs ~3x the tick; c
 def arm_pair() -> Chain:
     """The right (0) and left (1) Darwin arms as one Chain with leaves stacked on axis 0 (NumPy)."""
     cr, cl = load_chain("darwin_right_arm"), load_chain("darwin_left_arm")
+    assert set(cr.joint_types) == {"hinge"} and cr.joint_types == cl.joint_types
     fields = ["pre_pos", "pre_rot", "axis", "qpos0", "lower", "upper", "vel_limit", "effort_limit"]
     return dataclasses.replace(cr, name="darwin_arm_pair",
                                **{f: np.stack([np.asarray(getattr(cr, f)),
@@ -70,20 +71,72 @@ def camera_offsets() -> tuple[np.ndarray, np.ndarray]:
     return np.stack(offs), np.stack(dirs)
 
 
+def _rotation(axis, angle):
+    """Rodrigues rotation about a unit axis (3,) by angle () (elementwise, fusible)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    t = 1.0 - c
+    return jnp.stack([
+        jnp.stack([c + x * x * t, x * y * t - z * s, x * z * t + y * s]),
+        jnp.stack([y * x * t + z * s, c + y * y * t, y * z * t - x * s]),
+        jnp.stack([z * x * t - y * s, z * y * t + x * s, c + z * z * t]),
+    ])
+
+
+def fk_jacobian(chain: Chain, q):
+    """Site pose and geometric Jacobian of one all-hinge arm: ``(p (3,), R (3, 3), J (6, n))``.
+
+    The same maths as :func:`jaxtele.kinematics.fk_jacobian` (MuJoCo conventions, world frame),
+    written with fusible elementwise products for a low per-tick latency on CPU; cross-checked
+    against MuJoCo C in the tests.
+    """
+    dtype = jnp.result_type(q, chain.pre_pos)
+    q = jnp.asarray(q, dtype)
+    p = jnp.zeros(3, dtype)
+    R = jnp.eye(3, dtype=dtype)
+    anchors, axes = [], []
+    for i in range(len(chain.joint_types)):
+        p = p + matvec(R, chain.pre_pos[i])
+        R = matmul(R, chain.pre_rot[i])
+        a = chain.axis[i]
+        anchors.append(p)
+        axes.append(matvec(R, a))
+        R = matmul(R, _rotation(a, q[i] - chain.qpos0[i]))
+    p = p + matvec(R, chain.pre_pos[-1])
+    R = matmul(R, chain.pre_rot[-1])
+    lin = jnp.stack([jnp.cross(w, p - a) for w, a in zip(axes, anchors, strict=True)], axis=1)
+    J = jnp.concatenate([lin, jnp.stack(axes, axis=1)], axis=0)
+    return p, R, J
+
+
+def fk(chain: Chain, q):
+    """``(p (3,), R (3, 3))`` of one arm (see :func:`fk_jacobian`)."""
+    p, R, _ = fk_jacobian(chain, q)
+    return p, R
+
+
 def limits(dtype=None):
     """(lower (2, 3), upper (2, 3)) joint limits of the two arms."""
     c = arm_pair()
     return jnp.asarray(c.lower, dtype), jnp.asarray(c.upper, dtype)
 
 
+def _pair(dtype):
+    """The arm pair with leaves cast to ``dtype`` (explicit: NumPy float64 leaves captured under a
+    toggled ``jax_enable_x64`` could otherwise leak float64 constants into float32 programs)."""
+    c = arm_pair()
+    return dataclasses.replace(c, **{f: jnp.asarray(getattr(c, f), dtype) for f in (
+        "pre_pos", "pre_rot", "axis", "qpos0", "lower", "upper", "vel_limit", "effort_limit")})
+
+
 def arms_fk_jacobian(q):
     """``(p (2, 3), R (2, 3, 3), J (2, 6, 3))`` of both ee sites at ``q`` (2, 3)."""
-    return jax.vmap(fk_jacobian)(arm_pair(), q)
+    return jax.vmap(fk_jacobian)(_pair(q.dtype), q)
 
 
 def arms_fk(q):
     """``p (2, 3)`` of both ee sites."""
-    return jax.vmap(lambda c, qq: fk(c, qq)[0])(arm_pair(), q)
+    return jax.vmap(lambda c, qq: fk(c, qq)[0])(_pair(q.dtype), q)
 
 
 def camera_rays(p_ee, R_ee):
@@ -91,7 +144,7 @@ def camera_rays(p_ee, R_ee):
     off, dirs = camera_offsets()
     off = jnp.asarray(off, p_ee.dtype)
     dirs = jnp.asarray(dirs, p_ee.dtype)
-    return p_ee + jnp.einsum("aij,aj->ai", R_ee, off), jnp.einsum("aij,aj->ai", R_ee, dirs)
+    return p_ee + matvec(R_ee, off), matvec(R_ee, dirs)
 
 
 def _solve3(A, b):
@@ -108,7 +161,7 @@ def _solve3(A, b):
     det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
     adj = jnp.stack([jnp.stack([c00, c10, c20]), jnp.stack([c01, c11, c21]),
                      jnp.stack([c02, c12, c22])])
-    return (adj @ b) / det
+    return matvec(adj, b) / det
 
 
 def dls_fixed(chain: Chain, q0, target, mask, damping_m, iters: int, normal=None, w_plane=0.0):
@@ -131,19 +184,19 @@ def dls_fixed(chain: Chain, q0, target, mask, damping_m, iters: int, normal=None
     if normal is None:
         W = eye
     else:
-        W = eye - w_plane * jnp.outer(normal, normal)
+        W = eye - w_plane * (normal[:, None] * normal[None, :])
 
     def body(q, _):
         p, _, J = fk_jacobian(chain, q)
-        e = W @ (target - p)
-        Jm = (W @ J[:3]) * mask[None, :]
-        A = Jm @ Jm.T + (damping_m * damping_m) * eye
-        dq = Jm.T @ _solve3(A, e)
+        e = matvec(W, target - p)
+        Jm = matmul(W, J[:3]) * mask[None, :]
+        A = matmul(Jm, Jm.T) + (damping_m * damping_m) * eye
+        dq = matvec(Jm.T, _solve3(A, e))
         q = jnp.clip(q + jnp.clip(dq, -MAX_STEP_RAD, MAX_STEP_RAD), chain.lower, chain.upper)
         return q, safe_norm(e)
 
     q, errs = jax.lax.scan(body, q0, None, length=iters, unroll=UNROLL)
-    err_end = safe_norm(W @ (target - fk(chain, q)[0]))
+    err_end = safe_norm(matvec(W, target - fk(chain, q)[0]))
     return q, jnp.concatenate([errs, err_end[None]])
 
 
@@ -154,12 +207,12 @@ def ccd_pitch(chain: Chain, q, target):
     """
     p = fk(chain, q)[0]
     a = chain.pre_pos[0]
-    w = chain.pre_rot[0] @ chain.axis[0]
+    w = matvec(jnp.asarray(chain.pre_rot[0]), jnp.asarray(chain.axis[0]))
     r = p - a
     s = target - a
-    r_p = r - (r @ w) * w
-    s_p = s - (s @ w) * w
-    dth = safe_atan2(w @ jnp.cross(r_p, s_p), r_p @ s_p)
+    r_p = r - vdot(r, w) * w
+    s_p = s - vdot(s, w) * w
+    dth = safe_atan2(vdot(w, jnp.cross(r_p, s_p)), vdot(r_p, s_p))
     th = jnp.clip(q[0] + dth, chain.lower[0], chain.upper[0])
     return jnp.concatenate([th[None], q[1:]])
 
@@ -168,12 +221,12 @@ def arms_dls(q0, target, mask, damping_m, iters: int, normal, w_plane):
     """:func:`dls_fixed` on both arms: q0, target, mask, normal (2, 3), w_plane (2,) ->
     (q (2, 3), errs (2, iters+1))."""
     return jax.vmap(dls_fixed, in_axes=(0, 0, 0, 0, None, None, 0, 0))(
-        arm_pair(), q0, target, mask, damping_m, iters, normal, w_plane)
+        _pair(q0.dtype), q0, target, mask, damping_m, iters, normal, w_plane)
 
 
 def arms_ccd(q, target):
     """:func:`ccd_pitch` on both arms."""
-    return jax.vmap(ccd_pitch)(arm_pair(), q, target)
+    return jax.vmap(ccd_pitch)(_pair(q.dtype), q, target)
 
 
 def interp_errs(errs, budget):

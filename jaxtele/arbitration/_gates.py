@@ -55,3 +55,23 @@ def safe_atan2(y, x, eps: float = 1e-12):
 def rate_limit(x_from, x_to, max_step):
     """Move ``x_from`` toward ``x_to`` by at most ``max_step`` per component (linear interpolation)."""
     return x_from + jnp.clip(x_to - x_from, -max_step, max_step)
+
+
+# Small-matrix algebra as broadcast-multiply-and-sum: XLA CPU fuses these into one loop kernel,
+# whereas every tiny ``dot_general`` (3x3 @ 3) becomes a separate kernel call (~1 µs each), which
+# dominated the agent tick. Shapes must already have equal rank (rank promotion is an error).
+
+
+def vdot(a, b):
+    """``sum(a * b, -1)`` for equal-rank arrays (batched dot product)."""
+    return jnp.sum(a * b, axis=-1)
+
+
+def matvec(A, x):
+    """``A @ x`` for A (..., m, n), x (..., n)."""
+    return jnp.sum(A * x[..., None, :], axis=-1)
+
+
+def matmul(A, B):
+    """``A @ B`` for A (..., m, k), B (..., k, n)."""
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)

@@ -62,7 +62,7 @@ import numpy as np
 
 from jaxtele._validate import check_shape
 from jaxtele.arbitration import _arms
-from jaxtele.arbitration._gates import gate, rate_limit, safe_norm, soft_or
+from jaxtele.arbitration._gates import gate, matvec, rate_limit, safe_norm, soft_or, vdot
 from jaxtele.arbitration.geometry import Faces, jit_gate, jit_terms, locality, ray_faces
 from jaxtele.errors import UnknownNameError
 
@@ -385,7 +385,7 @@ def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
     # 2. kinematics at the measured robot angles
     p_ee, R_ee, J = _arms.arms_fk_jacobian(qr)
     qdot_r = (qr - S.q_robot_prev) / dt
-    v_ee = jnp.einsum("aij,aj->ai", J[:, :3, :], qdot_r)
+    v_ee = matvec(J[:, :3, :], qdot_r)
     cam_o, cam_d = _arms.camera_rays(p_ee, R_ee)
 
     # 3. target acquisition (Axiom 1); frozen while the arm is active
@@ -422,7 +422,7 @@ def _agent_core(params, flags, state, obs, soft, mirror, ik_iters, skip_ik):
         jnp.abs(d_user[0]), jnp.abs(d_user[1]))                    # (3,) minmod common mode
     axis = S.p_lock[1] - S.p_lock[0]                                # squeeze axis (pad to pad)
     axis = axis / jnp.maximum(safe_norm(axis), 1e-6)
-    disp = disp - (disp @ axis) * axis                              # drift along it rejected
+    disp = disp - vdot(disp, axis) * axis                           # drift along it rejected
     p_tgt = tch3 * (S.p_lock + lck * disp[None, :]) + (1.0 - tch3) * p_grasp
     # 5. IK toward the target: DLS (masked by technique; all joints once touched), CCD (2-DOF)
     if skip_ik:

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxtele._validate import check_finite, check_positive, check_shape
-from jaxtele.arbitration._gates import gate, log_gate, safe_atan2, safe_norm
+from jaxtele.arbitration._gates import gate, log_gate, safe_atan2, safe_norm, vdot
 
 
 class Faces(NamedTuple):
@@ -121,6 +121,13 @@ def plank_faces(center, yaw, size, which: str = "sides") -> Faces:
     return Faces(jnp.stack(cs), jnp.stack(ns), jnp.stack(us), jnp.stack(vs), jnp.stack(hs))
 
 
+def _one_hot_min(x, axis):
+    """Weights 1/m on the m entries equal to the minimum along ``axis`` (argmin without a
+    variadic reduce; exact ties are identical duplicated samples here, averaging is harmless)."""
+    eq = (x == jnp.min(x, axis=axis, keepdims=True)).astype(x.dtype)
+    return eq / jnp.maximum(jnp.sum(eq, axis=axis, keepdims=True), 1.0)
+
+
 RAY_SAMPLES = 8  # static: samples along the ray segment, plus the exact plane crossing
 
 
@@ -173,7 +180,7 @@ def ray_faces(origin, direction, faces: Faces, params, soft: bool = False) -> Ra
     P = params
     d = direction / jnp.maximum(safe_norm(direction), 1e-12)
     dtype = d.dtype
-    dn = faces.normal @ d                                              # (F,)
+    dn = vdot(faces.normal, d[None, :])                                # (F,)
     on = jnp.sum((origin[None, :] - faces.center) * faces.normal, axis=1)  # (F,)
     ok_dn = jnp.abs(dn) > 1e-9
     t_cross = jnp.where(ok_dn, -on / jnp.where(ok_dn, dn, 1.0), 0.0)
@@ -195,12 +202,12 @@ def ray_faces(origin, direction, faces: Faces, params, soft: bool = False) -> Ra
     if soft:
         ws = jax.nn.softmax(-score / T, axis=1)
     else:
-        ws = (jnp.arange(ts.shape[1])[None, :] == jnp.argmin(score, axis=1)[:, None]).astype(dtype)
+        ws = _one_hot_min(score, axis=1)
     lim_u = jnp.maximum(faces.half[:, 0:1] - P.goal_inset_m, 0.0)
     lim_v = jnp.maximum(faces.half[:, 1:2] - P.goal_inset_m, 0.0)
     gp = (faces.center[:, None, :] + jnp.clip(su, -lim_u, lim_u)[:, :, None] * faces.u[:, None, :]
           + jnp.clip(sv, -lim_v, lim_v)[:, :, None] * faces.v[:, None, :])   # (F, K+1, 3)
-    f_pt = jnp.einsum("fk,fkc->fc", ws, gp)
+    f_pt = jnp.sum(ws[:, :, None] * gp, axis=1)
     f_t = jnp.sum(ws * ts, axis=1)
     f_dist = jnp.sum(ws * dist, axis=1)
     f_score = jnp.sum(ws * score, axis=1)
@@ -214,22 +221,23 @@ def ray_faces(origin, direction, faces: Faces, params, soft: bool = False) -> Ra
     else:
         acc = g > 0.5
         sm = jnp.where(acc, f_score, jnp.inf)
-        w = (jnp.arange(dn.shape[0]) == jnp.argmin(sm)).astype(dtype) * acc.astype(dtype)
+        w = _one_hot_min(sm, axis=0) * acc.astype(dtype)
         hit = jnp.any(acc).astype(dtype)
-    return RayHit(hit=hit, point=w @ f_pt, t=w @ f_t, dist=w @ f_dist, weights=w,
-                  center=w @ faces.center, normal=w @ faces.normal, u=w @ faces.u,
-                  half_u=w @ faces.half[:, 0])
+    wsum = lambda x: jnp.sum(w.reshape(w.shape + (1,) * (x.ndim - 1)) * x, axis=0)
+    return RayHit(hit=hit, point=wsum(f_pt), t=wsum(f_t), dist=wsum(f_dist), weights=w,
+                  center=wsum(faces.center), normal=wsum(faces.normal), u=wsum(faces.u),
+                  half_u=wsum(faces.half[:, 0]))
 
 
 def locality_terms(p, goal, center, normal, u, half_u, params):
     """Signed margins (all >= 0 means inside): radius, plane Y, plane Z, front (metres)."""
     rel = p - center
-    su = rel @ u
+    su = vdot(rel, u)
     return jnp.stack([
         params.radius_m - safe_norm(p - goal),
         half_u + params.plane_margin_y_m - su,
         su + half_u + params.plane_margin_z_m,
-        rel @ normal + params.front_margin_m,
+        vdot(rel, normal) + params.front_margin_m,
     ])
 
 
@@ -250,15 +258,15 @@ def locality(p, goal, center, normal, u, half_u, params, soft: bool = False):
 
 def jit_field(p, center, normal, params):
     """The JIT velocity field (Fig. 2) at ``p``: ``-n (field_base_m_s + field_growth_1_s d)`` (m/s)."""
-    d = jnp.maximum((p - center) @ normal, 0.0)
+    d = jnp.maximum(vdot(p - center, normal), 0.0)
     return -normal * (params.field_base_m_s + params.field_growth_1_s * d)
 
 
 def jit_terms(p, v, center, normal, params):
     """(dot ratio r = v·f/|f|^2, approach angle to -n (rad), speed |v| (m/s)) of Fig. 2."""
-    d = jnp.maximum((p - center) @ normal, 0.0)
+    d = jnp.maximum(vdot(p - center, normal), 0.0)
     length = params.field_base_m_s + params.field_growth_1_s * d
-    v_in = -(v @ normal)
+    v_in = -vdot(v, normal)
     ratio = v_in / length
     angle = safe_atan2(safe_norm(jnp.cross(v, -normal)), v_in)
     return ratio, angle, safe_norm(v)
