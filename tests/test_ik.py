@@ -638,3 +638,25 @@ def test_bad_input_traced_gives_safe_result():
     np.testing.assert_allclose(q[1], clipped)
     assert list(np.asarray(res.converged)) == [False, False, True, False]
     assert np.isinf(np.asarray(res.err)[[0, 1, 3]]).all()
+
+
+def test_dls_solve_batch_compaction(mj_darwin):
+    """The compacted batch form: reachable targets converge (MuJoCo check), unreachable ones go
+    through the restart phase and come back unconverged, finite and inside the limits."""
+    ch = mj_darwin.ch
+    rng = np.random.default_rng(41)
+    qt = rng.uniform(ch.lower, ch.upper, size=(60, 3))
+    P, _ = mj_darwin.batch(qt)
+    P[-4:] = np.array([0.0, -0.06, 0.0]) + 0.5 * np.eye(3)[[0, 1, 2, 0]]   # beyond the 0.2 m reach
+    q0 = rng.uniform(ch.lower, ch.upper, size=(60, 3))
+    res = ik.dls_solve_batch(ch.astype(jnp.float32), jnp.asarray(q0, jnp.float32),
+                             jnp.asarray(P, jnp.float32), max_iters=20, restarts=3)
+    conv = np.asarray(res.converged)
+    assert not conv[-4:].any() and conv[:-4].mean() > 0.95
+    q = np.asarray(res.q, np.float64)
+    assert np.all(np.isfinite(q))
+    assert np.all(q >= np.asarray(ch.lower) - 1e-6) and np.all(q <= np.asarray(ch.upper) + 1e-6)
+    err = np.linalg.norm(mj_darwin.batch(q)[0] - P, axis=1)
+    np.testing.assert_allclose(np.asarray(res.err), err, atol=_MJ_TOL)
+    assert np.all(err[conv] <= TOL_POS + _MJ_TOL)
+    assert np.all(np.asarray(res.iters)[-4:] == 20 * 4)       # phase 1 + 3 restarts, all used
