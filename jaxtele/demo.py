@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 
-def run_demo(out="jaxtele_demo", users: int = 4, tries: int = 1, partners: int = 1,
+def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int = 1,
              seed: int = 0, config=None, progress: bool = True) -> dict:
     """Run both quick studies; returns ``{"avateering": result, "handover": result, "files": [...]}``."""
     from jaxtele.tuning import _cache, configs, plots, report
@@ -52,8 +52,8 @@ def _cmd(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job: quick avateering + handover Monte Carlo")
     p.add_argument("--out", default="jaxtele_demo", help="folder for the plots and JSON")
-    p.add_argument("--users", type=int, default=4, help="avateering users (x 5 techniques)")
-    p.add_argument("--tries", type=int, default=1, help="tries per technique and user")
+    p.add_argument("--users", type=int, default=6, help="avateering users (x 5 techniques)")
+    p.add_argument("--tries", type=int, default=2, help="tries per technique and user")
     p.add_argument("--partners", type=int, default=1, help="handover partners (x 3 postures x 7)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default=None, help="tuned config ('default' = embedded defaults)")
