@@ -123,7 +123,7 @@ papers (RM-ANOVA + Holm-corrected paired t-tests; success tables, Kruskal–Wall
     SETUP,
     """from jaxtele.tuning import avateering_study, handover_study, plots, report, configs
 cfg = configs.load()   # the shipped tuned config
-av = avateering_study(15 if FULL else 2, 5 if FULL else 1, seed=0, agent_params=configs.agent_params(cfg))
+av = avateering_study(15 if FULL else 6, 5 if FULL else 2, seed=0, agent_params=configs.agent_params(cfg))
 print(report.avateering_table(av))
 plots.plot_avateering(av, OUT / "avateering.png")""",
     """ho = handover_study(7 if FULL else 1, seed=0, dmp_params=configs.dmp_params(cfg),
