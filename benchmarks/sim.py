@@ -53,10 +53,13 @@ def bench_plank(batches, seconds, repeats):
                          run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
                          steps_per_s=steps / run_s))
         print(_fmt(rows[-1]), flush=True)
-    # C MuJoCo peer: the same trial, one process, float64
-    t0 = time.perf_counter()
-    P.rollout_commands_c(q0, cmds)
-    run_c = time.perf_counter() - t0
+    # C MuJoCo peer: the same trial, one process, float64 (warm-up call first: classification jit)
+    P.rollout_commands_c(q0, cmds[:2])
+    run_c = np.inf
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        P.rollout_commands_c(q0, cmds)
+        run_c = min(run_c, time.perf_counter() - t0)
     rows.append(dict(scene="plank", path="c_mujoco", batch=1, sim_seconds=seconds, jit_s=0.0,
                      run_s=run_c, trial_s_per_wall_s=seconds / run_c,
                      steps_per_s=T * P.SUBSTEPS / run_c))

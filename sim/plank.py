@@ -296,8 +296,11 @@ def rollout_commands_c(q0, cmds, layout: PlankLayout = PLANK_LAYOUT, *, renderer
             renderer.update_scene(d, camera=camera)
             frames.append(renderer.render().copy())
     stacked = TickLog(*[np.stack(x) for x in zip(*logs, strict=True)])
-    out = classify(stacked.plank_pos, stacked.contact, scene.dt_tick, layout)
+    out = _classify_jit(stacked.plank_pos.astype(np.float32), stacked.contact, scene.dt_tick, layout)
     return stacked, PlankOutcome(*[np.asarray(x) for x in out])
+
+
+_classify_jit = jax.jit(classify, static_argnums=(2, 3))
 
 
 # ----------------------------------------------------------------------------- scripted trials
