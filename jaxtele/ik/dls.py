@@ -13,7 +13,9 @@ One iteration, for the stacked task error ``e`` (3,) or (6,) and the masked Jaco
 gradient-like, so unreachable and singular targets never produce huge joint jumps; near the
 target λ → λ₀ and the step becomes Gauss-Newton, which converges quadratically. By the push-through
 identity ``Jᵀ(JJᵀ + λ²I)⁻¹ = (JᵀJ + λ²I)⁻¹Jᵀ`` this is exactly Sugihara's ``W_N = E·I + W̄_N``
-with unit task weights. Constants (defaults, SI units, tuned on 10 000 random LWR4 targets):
+with unit task weights (``LM_WEIGHT`` = 1 scales E). Constants (defaults, SI units; checked on
+1 000-4 000 random LWR4 targets, where the success rate was insensitive to λ₀ in [1e-3, 1e-2],
+to the LM weight in [0.03, 1] and to max_step in [0.3, 1]):
 ``λ₀ = damping = 1e-3`` (m; λ₀² = 1e-6 keeps ``JJᵀ + λ²I`` positive definite at exact
 singularities), ``max_step = 0.5`` rad per iteration and joint, ``rot_weight = 0.2`` m/rad (the
 rotation error is scaled by it before stacking, so 0.01 rad weighs like 2 mm).
@@ -27,7 +29,14 @@ same formula solves the partial-DOF problems of seed 1 (1-DOF: user holds θ3; 2
 stops as soon as the tolerances hold (run time; under ``vmap`` the batch runs until every member
 has stopped, finished members are frozen). ``early_exit=False`` runs the same body for the whole
 budget in a ``lax.scan`` (reverse-mode differentiable, for fitting); it keeps iterating past the
-tolerance so the solution is tight and its derivative close to the implicit one.
+tolerance so the solution is tight and its derivative close to the implicit one. (For a
+target the chain cannot reach exactly, e.g. a full pose for a 3-joint arm perturbed off its
+reachable set, the iterates stall at a non-zero residual and the unrolled map is not smooth
+there: differentiate through reachable targets, as the tests do.)
+
+**Joint limits.** After each step q is clipped into the limits; a joint resting on a limit whose
+gradient ``Jᵀe`` points outward is locked (its column zeroed) for that step, so the other joints
+take up the motion instead of stalling against the clip.
 
 **Restarts.** With ``restarts = r`` the budget is ``(r + 1) · max_iters`` iterations; whenever an
 attempt has used ``max_iters`` iterations without converging the solver restarts from the next
