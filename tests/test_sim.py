@@ -4,7 +4,8 @@ References used: C MuJoCo (float64) for the MJX physics and the composed scenes,
 module's chain built from the *shipped* darwin.xml (not the scene), closed forms (minimum-jerk peak
 speed, Holt filter steady states, whole-frame latency), binomial bounds, hand-built trajectories.
 
-Default run: two MJX compiles (plank batch of 4, handover batch of 4); everything else is small.
+Default run: one MJX compile (plank batch of 4, shared by the scripted, agreement, no-retrace and
+FREE-user tests); the MJX handover batch and the full Kinect/agent studies are ``slow``.
 """
 
 from __future__ import annotations
@@ -392,6 +393,7 @@ def handover_runs():
     return batch, jax.tree.map(np.asarray, logs), jax.tree.map(np.asarray, res)
 
 
+@pytest.mark.slow   # a second MJX compile (8-12 min on the shared CPU); C-MuJoCo twin runs by default
 def test_handover_outcomes(handover_runs):
     _, _, res = handover_runs
     assert res.outcome.tolist() == [H.H_SUCCESS, H.H_SUCCESS, H.H_SAFETY, H.H_WORKSPACE]
@@ -399,6 +401,7 @@ def test_handover_outcomes(handover_runs):
     assert res.max_torque_ratio[0] < H.SAFETY_FRACTION
 
 
+@pytest.mark.slow
 def test_handover_measures_match_the_logs(handover_runs):
     batch, logs, res = handover_runs
     dt = H.DT_TICK
