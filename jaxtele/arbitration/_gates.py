@@ -57,21 +57,43 @@ def rate_limit(x_from, x_to, max_step):
     return x_from + jnp.clip(x_to - x_from, -max_step, max_step)
 
 
-# Small-matrix algebra as broadcast-multiply-and-sum: XLA CPU fuses these into one loop kernel,
-# whereas every tiny ``dot_general`` (3x3 @ 3) becomes a separate kernel call (~1 µs each), which
-# dominated the agent tick. Shapes must already have equal rank (rank promotion is an error).
+# Small-matrix algebra. Two lowerings, chosen at trace time: ``einsum``/``dot_general`` (default)
+# or broadcast-multiply-and-sum (inside :class:`fused_small_matmul`). Interleaved A/B on the
+# 2-core sandbox: a full packed NO_DOF_JIT tick took 99 µs with the default and 176 µs fused, and
+# the default is also ~5x faster under vmap (batch 1024), so the fused form is only an option.
+
+_FUSED = [False]
+
+
+class fused_small_matmul:  # noqa: N801  (used as a context manager)
+    """Trace the agent's small matrix products as elementwise products (single-tick latency)."""
+
+    def __enter__(self):
+        self._old = _FUSED[0]
+        _FUSED[0] = True
+        return self
+
+    def __exit__(self, *exc):
+        _FUSED[0] = self._old
+        return False
 
 
 def vdot(a, b):
-    """``sum(a * b, -1)`` for equal-rank arrays (batched dot product)."""
-    return jnp.sum(a * b, axis=-1)
+    """Batched dot product over the last axis of equal-rank arrays."""
+    if _FUSED[0]:
+        return jnp.sum(a * b, axis=-1)
+    return jnp.einsum("...i,...i->...", a, b)
 
 
 def matvec(A, x):
     """``A @ x`` for A (..., m, n), x (..., n)."""
-    return jnp.sum(A * x[..., None, :], axis=-1)
+    if _FUSED[0]:
+        return jnp.sum(A * x[..., None, :], axis=-1)
+    return jnp.einsum("...ij,...j->...i", A, x)
 
 
 def matmul(A, B):
     """``A @ B`` for A (..., m, k), B (..., k, n)."""
-    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+    if _FUSED[0]:
+        return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+    return jnp.einsum("...ik,...kj->...ij", A, B)

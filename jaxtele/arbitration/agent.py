@@ -62,7 +62,14 @@ import numpy as np
 
 from jaxtele._validate import check_shape
 from jaxtele.arbitration import _arms
-from jaxtele.arbitration._gates import gate, matvec, rate_limit, safe_norm, soft_or, vdot
+from jaxtele.arbitration._gates import (
+    gate,
+    matvec,
+    rate_limit,
+    safe_norm,
+    soft_or,
+    vdot,
+)
 from jaxtele.arbitration.geometry import Faces, jit_gate, jit_terms, locality, ray_faces
 from jaxtele.errors import UnknownNameError
 
@@ -552,6 +559,7 @@ def make_packed_step(technique, params: AgentParams, state: AgentState, obs: Obs
     On a CPU the per-leaf cost of moving ~60 small arrays in and out of a jitted call dominates
     the agent's arithmetic, so the runtime packs params, state and observation into one vector
     each (``jax.flatten_util.ravel_pytree`` on the given templates; shapes and dtypes are fixed).
+    The step is compiled ahead of time here.
 
     Returns ``(step, pack, unpack)``: ``step(p_vec, s_vec, o_vec) -> (s_vec, q_cmd (2, 3), i_vec)``;
     ``pack(tree) -> vec`` for params / state / obs; ``unpack`` = dict of ``"params"``,
@@ -567,11 +575,12 @@ def make_packed_step(technique, params: AgentParams, state: AgentState, obs: Obs
                            params, state, obs)
     _, un_i = ravel_pytree(jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), info0))
 
-    @jax.jit
     def step(p_vec, s_vec, o_vec):
         s2, q, info = agent_step(un_p(p_vec), name, un_s(s_vec), un_o(o_vec), soft=soft,
                                  mirror=mirror, ik_iters=ik_iters)
         return ravel_pytree(s2)[0], q, ravel_pytree(info)[0]
 
     pack = lambda tree: ravel_pytree(tree)[0]
-    return step, pack, {"params": un_p, "state": un_s, "obs": un_o, "info": un_i}
+    # compiled ahead of time (the first real-time tick pays no compile)
+    compiled = jax.jit(step).lower(pack(params), pack(state), pack(obs)).compile()
+    return compiled, pack, {"params": un_p, "state": un_s, "obs": un_o, "info": un_i}
