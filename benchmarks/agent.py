@@ -63,9 +63,9 @@ def best_us(fn, n_calls, repeats):
 
 
 def bench_packed(tech, P, s, o, n_calls, repeats):
-    step, pack, _ = make_packed_step(tech, P, s, o)
-    pv, sv, ov = pack(P), pack(s), pack(o)
     t0 = time.perf_counter()
+    step, pack, _ = make_packed_step(tech, P, s, o)       # compiles ahead of time
+    pv, sv, ov = pack(P), pack(s), pack(o)
     jax.block_until_ready(step(pv, sv, ov))
     compile_s = time.perf_counter() - t0
     state = {"s": sv}
