@@ -82,7 +82,7 @@ def sharded_map(f: Callable, *args: Any, in_axes=0, mesh: Mesh | None = None,
     axes = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
     if len(axes) != len(args):
         raise ValueError("in_axes must have one entry per positional argument")
-    sizes = {int(np.shape(leaf)[0]) for a, ax in zip(args, axes) if ax is not None
+    sizes = {int(np.shape(leaf)[0]) for a, ax in zip(args, axes, strict=True) if ax is not None
              for leaf in jax.tree_util.tree_leaves(a)}
     if len(sizes) != 1:
         raise ValueError(f"mapped arguments must share one batch size, got {sorted(sizes)}")
@@ -91,7 +91,7 @@ def sharded_map(f: Callable, *args: Any, in_axes=0, mesh: Mesh | None = None,
     shard = NamedSharding(mesh, P(BATCH_AXIS))
     repl = NamedSharding(mesh, P())
     placed = []
-    for a, ax in zip(args, axes):
+    for a, ax in zip(args, axes, strict=True):
         if ax is None:
             placed.append(jax.device_put(a, repl))
         else:

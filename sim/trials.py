@@ -194,6 +194,11 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
     B = n_users * tries
     rep = jax.tree.map(lambda x: jnp.repeat(jnp.asarray(x, jnp.float32), tries, axis=0), users)
     keys = jax.random.split(key, B)
+    # SPMD over every visible device (no-op on one): the batched kernels below follow the input
+    # sharding; keys are split before sharding, so results equal the one-device run.
+    from jaxtele.parallel import shard_batch
+
+    rep, keys = shard_batch((rep, keys))
     from jaxtele.sim.sensor import sensor_params
 
     if sensor is False:

@@ -8,6 +8,9 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
+import pytest
+
 _SCRIPT = textwrap.dedent("""
     import json, jax, jax.numpy as jnp, numpy as np
     import jaxtele as jt
@@ -69,3 +72,32 @@ def test_single_device_sharded_map_matches_vmap():
     b = jax.vmap(lambda q: jt.fk(ch, q)[0])(qs)
     assert a.shape == (37, 3)
     assert bool(jnp.allclose(a, b, atol=1e-6))
+
+
+_PLANK_SCRIPT = textwrap.dedent("""
+    import json, jax, numpy as np
+    from jaxtele.sim import users as U, trials as T
+    us = U.sample_users(jax.random.PRNGKey(0), 8)
+    res = T.run_plank_trials(jax.random.PRNGKey(1), "FREE", None, us, 1, duration=0.5,
+                             return_logs=True)
+    print(json.dumps({"n_dev": len(jax.devices()),
+                      "outcome": np.asarray(res.outcome).tolist(),
+                      "plank": np.asarray(res.logs.plank_pos)[:, 0, -1].tolist()}))
+""")
+
+
+@pytest.mark.slow
+def test_plank_trials_sharded_equal_unsharded():
+    """The MJX plank runner on 8 forced CPU devices gives the one-device results (same seed)."""
+    outs = []
+    for n in (1, 8):
+        env = dict(os.environ)
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
+        env["JAX_PLATFORMS"] = "cpu"
+        res = subprocess.run([sys.executable, "-c", _PLANK_SCRIPT], env=env, capture_output=True,
+                             text=True, timeout=1800)
+        assert res.returncode == 0, res.stderr[-2000:]
+        outs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    assert [o["n_dev"] for o in outs] == [1, 8]
+    assert outs[0]["outcome"] == outs[1]["outcome"]
+    np.testing.assert_allclose(outs[0]["plank"], outs[1]["plank"], atol=1e-6)
