@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int = 1,
-             seed: int = 0, config=None, progress: bool = True) -> dict:
+             seed: int = 0, config=None, progress: bool = True, handover: bool = False) -> dict:
     """Run both quick studies; returns ``{"avateering": result, "handover": result, "files": [...]}``."""
     from jaxtele.tuning import _cache, configs, plots, report
     from jaxtele.tuning.studies import avateering_study, handover_study
@@ -31,11 +31,18 @@ def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int =
     files = plots.plot_avateering(av, out / "avateering.png")
     files.append(report.write_json(av, out / "avateering.json"))
     print()
-    ho = handover_study(partners, seed, dmp_params=configs.dmp_params(cfg), n_base=1,
-                        speed_reps=1, verbal_reps=1, progress=progress)
-    print(report.handover_table(ho))
-    files += plots.plot_handover(ho, out / "handover.png")
-    files.append(report.write_json(ho, out / "handover.json"))
+    ho = None
+    if handover:
+        ho = handover_study(partners, seed, dmp_params=configs.dmp_params(cfg), n_base=1,
+                            speed_reps=1, verbal_reps=1, progress=progress)
+        print(report.handover_table(ho))
+        files += plots.plot_handover(ho, out / "handover.png")
+        files.append(report.write_json(ho, out / "handover.json"))
+    else:
+        # The MJX handover scene compiles for a long time on a CPU (tens of minutes on a small
+        # machine); it is opt-in until its CPU cost is measured (issue 6/7 follow-ups).
+        print("handover Monte Carlo skipped: run `jaxtele demo --handover` "
+              "or `jaxtele evaluate --study handover` (slow MJX compile on CPU)")
     print()
     for f in files:
         print(f"wrote {f}")
@@ -45,7 +52,7 @@ def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int =
 
 def _cmd(args) -> int:
     run_demo(args.out, args.users, args.tries, args.partners, args.seed, args.config,
-             progress=not args.quiet)
+             progress=not args.quiet, handover=args.handover)
     return 0
 
 
@@ -58,4 +65,6 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default=None, help="tuned config ('default' = embedded defaults)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--handover", action="store_true",
+                   help="also run the quick MJX handover study (slow to compile on a CPU)")
     p.set_defaults(func=_cmd)
