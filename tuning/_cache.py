@@ -7,22 +7,9 @@ disables it. Used by ``jaxtele evaluate``, ``jaxtele demo``, the notebooks and t
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from jaxtele._xla_cache import enable_compile_cache
 
 
 def enable() -> str | None:
-    import jax
-
-    path = os.environ.get("JAXTELE_XLA_CACHE", str(Path.home() / ".cache" / "jaxtele" / "xla"))
-    if path.lower() in ("off", "0", "none", ""):
-        return None
-    try:
-        if jax.config.jax_compilation_cache_dir:
-            return jax.config.jax_compilation_cache_dir
-        Path(path).mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
-    except (AttributeError, OSError):  # pragma: no cover - old jax / read-only home
-        return None
-    return path
+    """The shared cache helper, caching programs that compile for at least 2 s."""
+    return enable_compile_cache(min_compile_time_s=2.0)

@@ -32,6 +32,7 @@ import numpy as np
 
 from jaxtele.arbitration._gates import matmul, matvec, safe_atan2, safe_norm, vdot
 from jaxtele.kinematics import Chain, load_chain
+from jaxtele.kinematics.chain import _rotation
 
 MAX_STEP_RAD = 0.5  # per-iteration joint step clamp of the DLS (rad)
 UNROLL = True  # unrolled DLS iterations: a CPU while-loop costs ~3x the tick; compiles slower
@@ -69,18 +70,6 @@ def camera_offsets() -> tuple[np.ndarray, np.ndarray]:
         offs.append(R_ee.T @ (cam.xpos - p_ee))
         dirs.append(R_ee.T @ (-cam.xmat.reshape(3, 3)[:, 2]))
     return np.stack(offs), np.stack(dirs)
-
-
-def _rotation(axis, angle):
-    """Rodrigues rotation about a unit axis (3,) by angle () (elementwise, fusible)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    t = 1.0 - c
-    return jnp.stack([
-        jnp.stack([c + x * x * t, x * y * t - z * s, x * z * t + y * s]),
-        jnp.stack([y * x * t + z * s, c + y * y * t, y * z * t - x * s]),
-        jnp.stack([z * x * t - y * s, z * y * t + x * s, c + z * z * t]),
-    ])
 
 
 def fk_jacobian(chain: Chain, q):

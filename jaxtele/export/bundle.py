@@ -42,6 +42,7 @@ from typing import Any, Callable
 import jax
 import numpy as np
 
+from jaxtele._xla_cache import enable_compile_cache as _enable_xla_cache
 from jaxtele.errors import BundleError, ConfigError
 
 BUNDLE_SCHEMA = 1
@@ -233,24 +234,12 @@ class Bundle:
 
 
 def enable_compile_cache() -> str | None:
-    """Persistent XLA cache for bundle executables: ``$JAXTELE_XLA_CACHE`` (default
-    ``~/.cache/jaxtele/xla``; ``off`` disables; an already configured JAX cache dir wins).
+    """Persistent XLA cache for bundle executables (see :func:`jaxtele._xla_cache.enable_compile_cache`).
 
     A robot restart then loads the compiled kernels in about a second instead of compiling
     them again (tens of seconds on a small CPU). Returns the cache dir or None.
     """
-    path = os.environ.get("JAXTELE_XLA_CACHE", str(Path.home() / ".cache" / "jaxtele" / "xla"))
-    if path.lower() in ("off", "0", "none", ""):
-        return None
-    try:
-        if jax.config.jax_compilation_cache_dir:
-            return jax.config.jax_compilation_cache_dir
-        Path(path).mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    except (AttributeError, OSError):  # pragma: no cover - old jax / read-only home
-        return None
-    return path
+    return _enable_xla_cache(min_compile_time_s=1.0)
 
 
 def _err(path: Path, msg: str):
