@@ -23,8 +23,9 @@ def x64():
         yield
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def rng():
+    """A fresh seeded generator per test, so results do not depend on test order."""
     import numpy as np
 
     return np.random.default_rng(20261212)

@@ -122,7 +122,8 @@ def test_holm_hand_example_and_seed_thresholds():
 
 
 def test_pairwise_ttests_count_and_order(rng):
-    Y = rng.normal(size=(15, 5)) + np.array([0, 2, 2, 2, 2.0])[None, :]
+    # shift of 3 sd with n=15: t ~ 8, p << Holm's .005 for every draw worth worrying about
+    Y = rng.normal(size=(15, 5)) + np.array([0, 3, 3, 3, 3.0])[None, :]
     res = st.pairwise_ttests(Y, ["FREE", "A", "B", "C", "D"])
     assert len(res) == 10
     free = [r for r in res if r.a == "FREE"]
