@@ -49,7 +49,8 @@ from mujoco import mjx
 SUBSTEPS = 5                     # 500 Hz physics / 100 Hz control
 DT_TICK = 0.01
 SAFETY_FRACTION = 0.95           # of the joint torque limit: the LWR safety stop
-EXCHANGE_TOL = 0.05              # m, grasp site to hand centre for the exchange
+EXCHANGE_TOL = 0.05              # m, grasp site to hand centre for the exchange (R→H)
+EXCHANGE_TOL_H2R = 0.02          # m, the same for H→R: the fingers must close around the bar
 RELEASE_DELAY = 0.15             # s between the grip change of the two partners
 WORKSPACE_RADIUS = 0.85          # m from the shoulder (joint 2) = the robot's operating space
 SHOULDER = (0.0, 0.0, 0.31)
@@ -57,8 +58,11 @@ K_POS = 5.0                      # 1/s, eq. (8)
 K_ROT = 1.0                      # 1/s, eq. (9): KDL diff converges in one second
 ACC_LIMIT = 12.0                 # rad/s^2 per joint (limiter)
 JERK_LIMIT = 300.0               # rad/s^3 per joint (limiter)
+JOINT_MARGIN = 0.10              # rad: joints this close to a range limit are locked out of the IK
+JOINT_GUARD = 0.05               # rad: set-points are clipped this far inside the joint range
 FINGER_CLOSED = 0.03             # finger slide set-point: squeeze (contact at ~0.014)
 Q_START = (0.0, 0.3, 0.0, 1.95, 0.0, -1.2, 0.0)   # grasp site ≈ (0.32, 0, 0.50), z axis forward-down
+GRIP0 = 0.014                    # m, finger slide at first contact with the object (R→H start)
 
 HANDOVER_OUTCOMES = ("TIMEOUT", "SUCCESS", "SAFETY_STOP", "WORKSPACE", "DROPPED")
 H_TIMEOUT, H_SUCCESS, H_SAFETY, H_WORKSPACE, H_DROPPED = range(5)
@@ -79,6 +83,7 @@ class HandoverScene(NamedTuple):
     x_start: np.ndarray       # (3,) grasp site at q_start
     R_start: np.ndarray       # (3, 3)
     quat_start: np.ndarray    # (4,) grasp frame orientation at q_start (w, x, y, z)
+    q_range: np.ndarray       # (7, 2) joint range limits, rad
 
 
 @functools.lru_cache(maxsize=4)
@@ -102,6 +107,7 @@ def handover_scene(layout: HandoverLayout = HANDOVER_LAYOUT) -> HandoverScene:
         vel_limit=np.array(m.numeric("vel_limit").data, dtype=np.float64),
         hand_mocap=int(m.body("human_hand").mocapid[0]),
         q_start=np.array(Q_START), x_start=d.site_xpos[gs].copy(), R_start=R, quat_start=quat,
+        q_range=np.array([m.jnt_range[m.joint(f"lwr_joint_{i}").id] for i in range(1, 8)]),
     )
 
 
@@ -174,21 +180,149 @@ def _prioritized(J_lin, J_rot, v_des, w_des):
     return q_lin + q_rot                                   # (14)
 
 
-def _run_one(scene, mx, chain, dmp_p, trial: HandoverTrial):
+class TickOut(NamedTuple):
+    """What one controller tick hands to the physics and to the log (see :func:`controller_tick`)."""
+
+    ctrl: jax.Array         # shape=(9,) actuator set-points: 7 LWR joints (rad), 2 finger slides (m)
+    weld: jax.Array         # shape=() bool: the human grip (weld equality) is on
+    hand: jax.Array         # shape=(3,) human hand (mocap) position this tick, m
+    exchanged: jax.Array    # shape=() bool: the exchange has started (t >= t_x)
+    ws_fail: jax.Array      # shape=() bool: workspace abort latched
+    stopped: jax.Array      # shape=() bool: safety stop latched *before* this tick's substeps
+
+
+class TickConsts(NamedTuple):
+    """Scene constants the controller needs (float32; built once by :func:`tick_consts`)."""
+
+    chain: object           # jaxtele kinematics chain of the grasp site (float32)
+    q0: jax.Array           # (7,) Q_START, rad
+    x0: jax.Array           # (3,) grasp site at Q_START, m
+    R_tgt: jax.Array        # (3, 3) delivery orientation = start orientation of the grasp frame
+    torque_limit: jax.Array  # (7,) N m
+    vel_limit: jax.Array    # (7,) rad/s
+    shoulder: jax.Array     # (3,) SHOULDER, m
+    q_lo: jax.Array         # (7,) joint range lower limits, rad
+    q_hi: jax.Array         # (7,) joint range upper limits, rad
+
+
+def tick_consts(layout: HandoverLayout = HANDOVER_LAYOUT) -> TickConsts:
+    """Float32 scene constants of :func:`controller_tick` (arrays; cheap, call inside a trace)."""
+    scene = handover_scene(layout)
+    f32 = jnp.float32
+    return TickConsts(chain=grasp_chain(layout).astype(f32), q0=jnp.asarray(scene.q_start, f32),
+                      x0=jnp.asarray(scene.x_start, f32), R_tgt=jnp.asarray(scene.R_start, f32),
+                      torque_limit=jnp.asarray(scene.torque_limit, f32),
+                      vel_limit=jnp.asarray(scene.vel_limit, f32),
+                      shoulder=jnp.asarray(SHOULDER, f32),
+                      q_lo=jnp.asarray(scene.q_range[:, 0], f32),
+                      q_hi=jnp.asarray(scene.q_range[:, 1], f32))
+
+
+def trial_dmp(p, trial: HandoverTrial):
+    """The DMP of one trial: ``tau`` = ``trial.tau`` (s), ``Kv`` scaled with it (same damping ratio)."""
+    return p._replace(tau=trial.tau.astype(jnp.float32), Kv=p.Kv * trial.tau / p.tau)
+
+
+def init_controller(K: TickConsts, dmp_p, trial: HandoverTrial) -> _Ctl:
+    """Controller state at t = 0: DMP at rest on the grasp site, set-points = ``Q_START``."""
+    from jaxtele.dmp import handover as hdmp
+
+    f32 = jnp.float32
+    return _Ctl(dmp=hdmp._init_state(dmp_p, K.x0), q_cmd=K.q0, qd=jnp.zeros(7, f32),
+                qdd=jnp.zeros(7, f32), stopped=jnp.zeros((), bool), ws_fail=jnp.zeros((), bool),
+                t_x=jnp.asarray(jnp.inf, f32), prev_goal=trial.hand[0] + trial.goal_noise[0])
+
+
+def controller_tick(K: TickConsts, dmp_p, c: _Ctl, t, hand, goal_noise, q, ratio_prev,
+                    trial: HandoverTrial) -> tuple[_Ctl, TickOut]:
+    """One 10 ms tick of the seed's handover controller — pure, shared by the MJX and C backends.
+
+    Args:
+      K: :func:`tick_consts`; dmp_p: the trial's DMP (:func:`trial_dmp`); c: controller state.
+      t: tick time (s); hand, goal_noise: (3,) human hand and tracking noise this tick (m).
+      q: (7,) measured joint angles (rad) after the previous tick's substeps.
+      ratio_prev: max over the previous tick's substeps of ``max_j |tau_j| / limit_j`` (0 at t=0).
+      trial: the trial's scalars (``t_trigger``, ``direction``, ``t_human_end``).
+
+    Order: safety-stop latch (``ratio_prev >= SAFETY_FRACTION`` freezes the set-points at ``q``),
+    goal and its velocity, DMP step (eq. (7)) while active, gate → workspace check, FK + Jacobian
+    (eq. (10)), eqs. (8)-(9) set-points, prioritised IK (11)-(14), jerk/acc/vel limiter, exchange
+    coordinator. Returns the new state and :class:`TickOut` (ctrl, weld, log fields).
+    """
     from jaxtele.dmp import handover as hdmp
     from jaxtele.kinematics import fk_jacobian, so3
 
     f32 = jnp.float32
+    r2h = trial.direction == R2H
+    # safety stop of the previous tick's substeps (latched; set-points frozen at the measured q)
+    trip = ratio_prev >= SAFETY_FRACTION
+    newly = trip & ~c.stopped
+    stopped = c.stopped | trip
+    c = c._replace(q_cmd=jnp.where(newly, q, c.q_cmd), qd=jnp.where(stopped, 0.0, c.qd),
+                   qdd=jnp.where(stopped, 0.0, c.qdd), stopped=stopped)
+    goal = hand + goal_noise
+    gvel = (goal - c.prev_goal) / DT_TICK
+    started = t >= trial.t_trigger
+    active = started & ~c.stopped & ~c.ws_fail & ~jnp.isfinite(c.t_x)
+    dmp_new = hdmp.step(dmp_p, c.dmp, goal, gvel, DT_TICK)
+    dmp = jax.tree.map(lambda n, o: jnp.where(active, n, o), dmp_new, c.dmp)
+    wg = hdmp.gate(dmp_p, dmp.t)
+    out_ws = jnp.linalg.norm(hand - K.shoulder) > WORKSPACE_RADIUS
+    ws_fail = c.ws_fail | (active & (wg > 0.5) & out_ws)
+    x_rob, R_rob, J = fk_jacobian(K.chain, q)
+    v_des = hdmp.velocity(dmp_p, dmp) + K_POS * (dmp.x - x_rob)            # (8)
+    w_des = K_ROT * so3.diff(K.R_tgt, R_rob)                                # (9)
+    qdot = _prioritized(J[:3], J[3:], v_des, w_des)                         # (11)-(14)
+    # joint-range clamping (our addition, as the KRC's software limits): a joint within
+    # JOINT_MARGIN of a limit that the solution drives outwards is removed from both tasks and
+    # (11)-(14) re-solved with the remaining joints
+    lo, hi = K.q_lo + JOINT_MARGIN, K.q_hi - JOINT_MARGIN
+    blocked = ((c.q_cmd >= hi) & (qdot > 0)) | ((c.q_cmd <= lo) & (qdot < 0))
+    keep = (~blocked).astype(J.dtype)
+    Jk = J * keep[None, :]
+    qdot_c = _prioritized(Jk[:3], Jk[3:], v_des, w_des) * keep
+    qdot = jnp.where(jnp.any(blocked), qdot_c, qdot)
+    qdot = jnp.where(active, qdot, jnp.zeros_like(qdot))
+    # jerk / acceleration / velocity limiter (100 Hz)
+    qdd_des = jnp.clip((qdot - c.qd) / DT_TICK, -ACC_LIMIT, ACC_LIMIT)
+    qdd = c.qdd + jnp.clip(qdd_des - c.qdd, -JERK_LIMIT * DT_TICK, JERK_LIMIT * DT_TICK)
+    qd = jnp.clip(c.qd + qdd * DT_TICK, -K.vel_limit, K.vel_limit)
+    q_cmd = c.q_cmd + qd * DT_TICK
+    glo, ghi = K.q_lo + JOINT_GUARD, K.q_hi - JOINT_GUARD
+    at_guard = ((q_cmd > ghi) & (qd > 0)) | ((q_cmd < glo) & (qd < 0))
+    q_cmd = jnp.clip(q_cmd, glo, ghi)
+    qd = jnp.where(at_guard, 0.0, qd)
+    qdd = jnp.where(at_guard, 0.0, qdd)
+    halt = c.stopped | c.ws_fail
+    q_cmd = jnp.where(halt, c.q_cmd, q_cmd)
+    qd = jnp.where(halt, 0.0, qd)
+    qdd = jnp.where(halt, 0.0, qdd)
+    # coordinator: exchange
+    tol = jnp.where(r2h, EXCHANGE_TOL, EXCHANGE_TOL_H2R)
+    near = (jnp.linalg.norm(x_rob - hand) < tol) & (t >= trial.t_human_end) & started
+    t_x = jnp.where(~jnp.isfinite(c.t_x) & near & ~halt, t, c.t_x)
+    after = t >= t_x + RELEASE_DELAY
+    exch = t >= t_x
+    fingers = jnp.where(r2h, jnp.where(after, 0.0, FINGER_CLOSED),
+                        jnp.where(exch, FINGER_CLOSED, 0.0))
+    weld = jnp.where(r2h, exch, ~after)
+    c2 = _Ctl(dmp=dmp, q_cmd=q_cmd, qd=qd, qdd=qdd, stopped=c.stopped, ws_fail=ws_fail, t_x=t_x,
+              prev_goal=goal)
+    out = TickOut(ctrl=jnp.concatenate([q_cmd, fingers * jnp.ones((2,), f32)]), weld=weld,
+                  hand=hand, exchanged=exch, ws_fail=ws_fail, stopped=c.stopped)
+    return c2, out
+
+
+def _run_one(scene, mx, K: TickConsts, dmp_p, trial: HandoverTrial):
+    """One trial in MJX: ``lax.scan`` over ticks of :func:`controller_tick` + SUBSTEPS mjx.step."""
+    f32 = jnp.float32
     T = trial.hand.shape[0]
     r2h = trial.direction == R2H
     d = mjx.make_data(mx)
-    q0 = jnp.asarray(scene.q_start, f32)
-    x0 = jnp.asarray(scene.x_start, f32)
+    q0, x0 = K.q0, K.x0
     quat0 = jnp.asarray(scene.quat_start, f32)
-    R_tgt = jnp.asarray(scene.R_start, f32)
     qpos = jnp.asarray(scene.m.qpos0, f32).at[scene.arm_qadr].set(q0)
-    grip0 = 0.014
-    qpos = qpos.at[scene.finger_qadr].set(jnp.where(r2h, grip0, 0.0))
+    qpos = qpos.at[scene.finger_qadr].set(jnp.where(r2h, GRIP0, 0.0))
     obj0 = jnp.where(r2h, x0, trial.hand[0])
     a = scene.obj_qadr
     qpos = qpos.at[a:a + 3].set(obj0).at[a + 3:a + 7].set(quat0)
@@ -197,53 +331,16 @@ def _run_one(scene, mx, chain, dmp_p, trial: HandoverTrial):
                   mocap_pos=d.mocap_pos.at[scene.hand_mocap].set(trial.hand[0]),
                   mocap_quat=d.mocap_quat.at[scene.hand_mocap].set(quat0))
     d = mjx.forward(mx, d)
-    st0 = hdmp._init_state(dmp_p, x0)
-    ctl = _Ctl(dmp=st0, q_cmd=q0, qd=jnp.zeros(7, f32), qdd=jnp.zeros(7, f32),
-               stopped=jnp.zeros((), bool), ws_fail=jnp.zeros((), bool),
-               t_x=jnp.asarray(jnp.inf, f32), prev_goal=trial.hand[0] + trial.goal_noise[0])
-    tl = jnp.asarray(scene.torque_limit, f32)
-    vl = jnp.asarray(scene.vel_limit, f32)
-    sh = jnp.asarray(SHOULDER, f32)
+    ctl = init_controller(K, dmp_p, trial)
+    tl = K.torque_limit
 
     def tick(carry, k):
-        d, c = carry
+        d, c, ratio_prev = carry
         t = k.astype(f32) * DT_TICK
-        hand = trial.hand[k]
-        goal = hand + trial.goal_noise[k]
-        gvel = (goal - c.prev_goal) / DT_TICK
-        started = t >= trial.t_trigger
-        active = started & ~c.stopped & ~c.ws_fail & ~jnp.isfinite(c.t_x)
-        dmp_new = hdmp.step(dmp_p, c.dmp, goal, gvel, DT_TICK)
-        dmp = jax.tree.map(lambda n, o: jnp.where(active, n, o), dmp_new, c.dmp)
-        wg = hdmp.gate(dmp_p, dmp.t)
-        out_ws = jnp.linalg.norm(hand - sh) > WORKSPACE_RADIUS
-        ws_fail = c.ws_fail | (active & (wg > 0.5) & out_ws)
-        q = d.qpos[scene.arm_qadr]
-        x_rob, R_rob, J = fk_jacobian(chain, q)
-        v_des = hdmp.velocity(dmp_p, dmp) + K_POS * (dmp.x - x_rob)            # (8)
-        w_des = K_ROT * so3.diff(R_tgt, R_rob)                                  # (9)
-        qdot = _prioritized(J[:3], J[3:], v_des, w_des)                         # (11)-(14)
-        qdot = jnp.where(active, qdot, jnp.zeros_like(qdot))
-        # jerk / acceleration / velocity limiter (100 Hz)
-        qdd_des = jnp.clip((qdot - c.qd) / DT_TICK, -ACC_LIMIT, ACC_LIMIT)
-        qdd = c.qdd + jnp.clip(qdd_des - c.qdd, -JERK_LIMIT * DT_TICK, JERK_LIMIT * DT_TICK)
-        qd = jnp.clip(c.qd + qdd * DT_TICK, -vl, vl)
-        q_cmd = c.q_cmd + qd * DT_TICK
-        halt = c.stopped | c.ws_fail
-        q_cmd = jnp.where(halt, c.q_cmd, q_cmd)
-        qd = jnp.where(halt, 0.0, qd)
-        qdd = jnp.where(halt, 0.0, qdd)
-        # coordinator: exchange
-        near = (jnp.linalg.norm(x_rob - hand) < EXCHANGE_TOL) & (t >= trial.t_human_end) & started
-        t_x = jnp.where(~jnp.isfinite(c.t_x) & near & ~halt, t, c.t_x)
-        after = t >= t_x + RELEASE_DELAY
-        exch = t >= t_x
-        fingers = jnp.where(r2h, jnp.where(after, 0.0, FINGER_CLOSED),
-                            jnp.where(exch, FINGER_CLOSED, 0.0))
-        weld = jnp.where(r2h, exch, ~after)
-        dd = d.replace(ctrl=jnp.concatenate([q_cmd, fingers * jnp.ones((2,), f32)]),
-                       eq_active=jnp.reshape(weld, (1,)),
-                       mocap_pos=d.mocap_pos.at[scene.hand_mocap].set(hand))
+        c2, o = controller_tick(K, dmp_p, c, t, trial.hand[k], trial.goal_noise[k],
+                                d.qpos[scene.arm_qadr], ratio_prev, trial)
+        dd = d.replace(ctrl=o.ctrl, eq_active=jnp.reshape(o.weld, (1,)),
+                       mocap_pos=d.mocap_pos.at[scene.hand_mocap].set(o.hand))
 
         def sub(_, carry2):
             dd_, tr = carry2
@@ -252,20 +349,12 @@ def _run_one(scene, mx, chain, dmp_p, trial: HandoverTrial):
             return dd_, jnp.maximum(tr, r)
 
         dd, ratio = jax.lax.fori_loop(0, SUBSTEPS, sub, (dd, jnp.zeros((), f32)))
-        trip = ratio >= SAFETY_FRACTION
-        newly = trip & ~c.stopped
-        stopped = c.stopped | trip
-        q_meas = dd.qpos[scene.arm_qadr]
-        q_cmd = jnp.where(newly, q_meas, q_cmd)
-        c2 = _Ctl(dmp=dmp, q_cmd=q_cmd, qd=jnp.where(stopped, 0.0, qd),
-                  qdd=jnp.where(stopped, 0.0, qdd), stopped=stopped, ws_fail=ws_fail, t_x=t_x,
-                  prev_goal=goal)
-        a_ = scene.obj_qadr
-        log = HandoverLog(x_rob=dd.site_xpos[scene.grasp_site], obj=dd.qpos[a_:a_ + 3], hand=hand,
-                          torque_ratio=ratio, stopped=stopped, exchanged=exch, ws_fail=ws_fail)
-        return (dd, c2), log
+        log = HandoverLog(x_rob=dd.site_xpos[scene.grasp_site], obj=dd.qpos[a:a + 3], hand=o.hand,
+                          torque_ratio=ratio, stopped=o.stopped | (ratio >= SAFETY_FRACTION),
+                          exchanged=o.exchanged, ws_fail=o.ws_fail)
+        return (dd, c2, ratio), log
 
-    (_, c), logs = jax.lax.scan(tick, (d, ctl), jnp.arange(T))
+    (_, c, _), logs = jax.lax.scan(tick, (d, ctl, jnp.zeros((), f32)), jnp.arange(T))
     return logs
 
 
@@ -323,26 +412,98 @@ def _measures_batch(logs, trials):
     return jax.vmap(handover_measures)(logs, trials)
 
 
+BACKENDS = ("auto", "mjx", "c")
+
+
+def resolve_backend(backend: str = "auto") -> str:
+    """``"auto"`` → ``"c"`` when JAX's default backend is the CPU, else ``"mjx"``; checks the name.
+
+    Why: on a CPU the C engine runs the handover ~10^3× faster than MJX (no multi-minute compile,
+    see ``benchmarks/results/sim_handover_c.json``); on an accelerator MJX batches the physics.
+    """
+    from jaxtele.errors import UnknownNameError
+
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise UnknownNameError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "c" if jax.default_backend() == "cpu" else "mjx"
+    return backend
+
+
+def validate_trials(trials: HandoverTrial) -> tuple[int, int]:
+    """Check a batched :class:`HandoverTrial` on the host; returns ``(B, T)``.
+
+    Raises ``ShapeError`` (wrong type or shapes), ``NonFiniteError`` (NaN/inf), ``RangeError``
+    (``tau <= 0``, ``direction`` not 0/1, fewer than 2 ticks).
+    """
+    from jaxtele.errors import NonFiniteError, RangeError, ShapeError
+
+    if not isinstance(trials, HandoverTrial):
+        raise ShapeError(f"trials must be a HandoverTrial, got {type(trials).__name__}")
+    hand = np.shape(trials.hand)
+    if len(hand) != 3 or hand[-1] != 3:
+        raise ShapeError(f"trials.hand must be (B, T, 3), got {hand}")
+    B, T = hand[:2]
+    if T < 2:
+        raise RangeError(f"trials must have at least 2 ticks, got T={T}")
+    if np.shape(trials.goal_noise) != hand:
+        raise ShapeError(f"trials.goal_noise must be {hand}, got {np.shape(trials.goal_noise)}")
+    for f in ("t_trigger", "tau", "direction", "t_human_end"):
+        if np.shape(getattr(trials, f)) != (B,):
+            raise ShapeError(f"trials.{f} must be ({B},), got {np.shape(getattr(trials, f))}")
+    for f in HandoverTrial._fields:
+        if not np.all(np.isfinite(np.asarray(getattr(trials, f)))):
+            raise NonFiniteError(f"trials.{f} contains NaN or infinity")
+    if np.any(np.asarray(trials.tau) <= 0):
+        raise RangeError("trials.tau must be > 0 s")
+    if not np.all(np.isin(np.asarray(trials.direction), (R2H, H2R))):
+        raise RangeError("trials.direction must be 0 (R→H) or 1 (H→R)")
+    return int(B), int(T)
+
+
 def rollout_handover(trials: HandoverTrial, dmp_params=None,
-                     layout: HandoverLayout = HANDOVER_LAYOUT) -> tuple[HandoverLog, HandoverResult]:
-    """Batched MJX handover trials (leading batch axis on every ``trials`` leaf).
+                     layout: HandoverLayout = HANDOVER_LAYOUT, *, backend: str = "auto",
+                     threads: int | None = None) -> tuple[HandoverLog, HandoverResult]:
+    """Batched handover trials (leading batch axis on every ``trials`` leaf).
 
     ``dmp_params``: a 3-D :class:`jaxtele.dmp.DMPParams` (default: :func:`default_handover_dmp`);
     its ``tau`` is replaced per trial by ``trials.tau``.
+
+    ``backend``: ``"mjx"`` (one ``jit(vmap(lax.scan))`` program with MJX physics, float32),
+    ``"c"`` (C MuJoCo, float64, all trials in lockstep with one batched float32 controller call
+    per tick — :mod:`jaxtele.sim.handover_c`) or ``"auto"`` (default: ``"c"`` when
+    ``jax.default_backend() == "cpu"``, else ``"mjx"``). Both run :func:`controller_tick` and
+    return the same :class:`HandoverLog` / :class:`HandoverResult`. ``threads``: stepping threads
+    of the C backend (``None``: CPU count, at most 8).
+
+    Raises (before anything is compiled): ``UnknownNameError`` (backend), ``ShapeError`` /
+    ``RangeError`` / ``NonFiniteError`` (trials, DMP parameters).
     """
     from jaxtele.dmp import handover as hdmp
-    from jaxtele.errors import ShapeError
+    from jaxtele.errors import RangeError, ShapeError
 
+    backend = resolve_backend(backend)
+    if threads is not None and (int(threads) != threads or threads < 1):
+        raise RangeError(f"threads must be an integer >= 1, got {threads}")
     p = default_handover_dmp() if dmp_params is None else dmp_params
     hdmp.validate_params(p)
     if p.n_dims != 3:
         raise ShapeError(f"dmp_params must be 3-D (grasp-site position), got d={p.n_dims}")
-    if trials.hand.ndim != 3 or trials.hand.shape[-1] != 3:
-        raise ShapeError(f"trials.hand must be (B, T, 3), got {trials.hand.shape}")
+    validate_trials(trials)
     p = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), p)
-    trials = jax.tree.map(jnp.asarray, trials)
+    trials = HandoverTrial(
+        hand=jnp.asarray(trials.hand, jnp.float32),
+        goal_noise=jnp.asarray(trials.goal_noise, jnp.float32),
+        t_trigger=jnp.asarray(trials.t_trigger, jnp.float32),
+        tau=jnp.asarray(trials.tau, jnp.float32),
+        direction=jnp.asarray(trials.direction, jnp.int32),
+        t_human_end=jnp.asarray(trials.t_human_end, jnp.float32))
+    if backend == "c":
+        from jaxtele.sim.handover_c import rollout_c
 
-    logs = _run_batch_tau(p, trials, layout)
+        logs = rollout_c(p, trials, layout, threads)
+    else:
+        logs = _run_batch_tau(p, trials, layout)
     res = _measures_batch(logs, trials)
     return logs, res
 
@@ -351,11 +512,10 @@ def rollout_handover(trials: HandoverTrial, dmp_params=None,
 def _run_batch_tau(p, trials: HandoverTrial, layout: HandoverLayout = HANDOVER_LAYOUT):
     scene = handover_scene(layout)
     mx = handover_mjx_model(layout)
-    chain = grasp_chain(layout).astype(jnp.float32)
+    K = tick_consts(layout)
 
     def one(tr):
-        pt = p._replace(tau=tr.tau.astype(jnp.float32), Kv=p.Kv * tr.tau / p.tau)
-        return _run_one(scene, mx, chain, pt, tr)
+        return _run_one(scene, mx, K, trial_dmp(p, tr), tr)
 
     with jax.numpy_rank_promotion("allow"):   # MJX internals rely on implicit rank promotion
         return jax.vmap(one)(trials)

@@ -243,8 +243,9 @@ class HandoverTrials(NamedTuple):
 
 def run_handover_trials(key, dmp_params, partners, speeds=(1, 2, 3, 4, 5), *,
                         directions=("R2H", "H2R"), triggers=("visual",), repeats: int = 1,
-                        duration: float = 7.0, return_logs: bool = False) -> HandoverTrials:
-    """Simulate handovers: every partner × speed × direction × trigger × repeat, in MJX.
+                        duration: float = 7.0, return_logs: bool = False, backend: str = "auto",
+                        threads: int | None = None) -> HandoverTrials:
+    """Simulate handovers: every partner × speed × direction × trigger × repeat.
 
     Args:
       key: PRNG key (site scatter, timing, tracking noise per trial).
@@ -253,6 +254,9 @@ def run_handover_trials(key, dmp_params, partners, speeds=(1, 2, 3, 4, 5), *,
       partners: :class:`jaxtele.sim.partners.PartnerParams` (leading axis).
       speeds: the seed's speed numbers 1..5 (factor ``2^(-(k-1)/2)``: 1 = human speed, 3 ≈ 1/2, 5 = 1/4).
       directions: subset of ("R2H", "H2R"); triggers: subset of ("visual", "verbal").
+      backend: ``"mjx"``, ``"c"`` (C MuJoCo in lockstep with the batched JAX controller,
+        :mod:`jaxtele.sim.handover_c`) or ``"auto"`` (``"c"`` on a CPU-only JAX, else ``"mjx"``);
+        see :func:`jaxtele.sim.handover.rollout_handover`. threads: C-backend stepping threads.
 
     Returns :class:`HandoverTrials`; ``result.outcome`` indexes
     :data:`jaxtele.sim.handover.HANDOVER_OUTCOMES`.
@@ -268,6 +272,7 @@ def run_handover_trials(key, dmp_params, partners, speeds=(1, 2, 3, 4, 5), *,
 
     from jaxtele.errors import UnknownNameError
 
+    backend = H.resolve_backend(backend)
     n_p = validate_partners(partners)
     speeds = tuple(int(s) for s in speeds)
     if not speeds or any(s < 1 or s > 5 for s in speeds):
@@ -291,7 +296,7 @@ def run_handover_trials(key, dmp_params, partners, speeds=(1, 2, 3, 4, 5), *,
     pp = jax.tree.map(lambda x: jnp.asarray(x)[g[:, 0]], partners)
     trials = jax.jit(jax.vmap(lambda p, k, f, dr, vb: partner_trial(p, k, f, dr, vb, T, H.DT_TICK)))(
         pp, keys, fac, jnp.asarray(g[:, 2], jnp.int32), jnp.asarray(g[:, 3], bool))
-    logs, res = H.rollout_handover(trials, dmp_params)
+    logs, res = H.rollout_handover(trials, dmp_params, backend=backend, threads=threads)
     return HandoverTrials(result=res, partner=g[:, 0], posture=np.asarray(partners.posture)[g[:, 0]],
                           speed=g[:, 1], direction=g[:, 2], verbal=g[:, 3].astype(bool),
                           logs=logs if return_logs else None)

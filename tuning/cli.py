@@ -3,7 +3,7 @@
 ::
 
     jaxtele evaluate --study avateering [--users 15 --tries 5 --seed 0] --json OUT [--plot PNG]
-    jaxtele evaluate --study handover   [--users 7 --seed 0]           --json OUT [--plot PNG]
+    jaxtele evaluate --study handover   [--users 7 --seed 0 --backend auto|c|mjx] --json OUT [--plot PNG]
     jaxtele fit dmp   [--demos 24 --steps 300 --seed 0] --out DIR [--config-out tuned.json]
     jaxtele fit gate  [--demos 24 --steps 200 --seed 0] --out DIR [--config-out tuned.json]
     jaxtele fit agent --technique NO_DOF [--users 16 --steps 150 --seed 0] --out DIR
@@ -53,7 +53,8 @@ def _cmd_evaluate(args) -> int:
         table = report.avateering_table(res)
     else:
         res = handover_study(args.users or 7, args.seed, dmp_params=configs.dmp_params(cfg),
-                             batch_size=args.batch_size, progress=not args.quiet)
+                             batch_size=args.batch_size, progress=not args.quiet,
+                             backend=args.backend)
         table = report.handover_table(res)
     res["config"] = {"path": str(args.config or configs.TUNED_PATH), "name": cfg.get("name")}
     plots = []
@@ -145,6 +146,8 @@ def register(sub) -> None:
     p.add_argument("--config", default=None, help="tuned config JSON ('default' = embedded defaults)")
     p.add_argument("--batch-size", type=_pos_int("--batch-size"), default=None)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--backend", default="auto", choices=("auto", "c", "mjx"),
+                   help="handover physics: C MuJoCo, MJX, or auto (C on a CPU-only JAX)")
     p.set_defaults(func=_cmd_evaluate)
 
     f = sub.add_parser("fit", help="fit DMP / gate / agent parameters with optax")

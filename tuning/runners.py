@@ -130,8 +130,10 @@ def handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_si
     from jaxtele.tuning.designs import SPEED_FACTORS
     from jaxtele.tuning.studies import MEASURES, HandoverOutcome
 
+    backend = H.resolve_backend(backend)
     H.handover_scene()
-    H.handover_mjx_model()  # eager, see plank_runner
+    if backend == "mjx":
+        H.handover_mjx_model()  # eager, see plank_runner
     pp = partners_mod.sample_partners(jax.random.PRNGKey(partner_seed), n_partners)
     idx = design.posture.astype(np.int64) * n_partners + design.partner
     N = design.n
@@ -156,7 +158,7 @@ def handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_si
         bar = tqdm(total=N, desc="handover trials", leave=False)
     for a, b in _chunks(N, batch_size):
         tb = jax.tree_util.tree_map(lambda x, a=a, b=b: x[a:b], trials)
-        _, res = H.rollout_handover(tb, dmp_params)
+        _, res = H.rollout_handover(tb, dmp_params, backend=backend)
         success[a:b] = np.asarray(res.success)
         code[a:b] = np.asarray(res.outcome)
         for m, f in fields.items():

@@ -335,7 +335,8 @@ def _kw(groups) -> dict:
 def handover_study(n_partners: int = 7, seed: int = 0, *, dmp_params=None,
                    runner: HandoverRunner | None = None, n_base: int = 5, speed_reps: int = 3,
                    verbal_reps: int = 5, partner_seed: int | None = None,
-                   batch_size: int | None = None, progress: bool = False) -> dict:
+                   batch_size: int | None = None, progress: bool = False,
+                   backend: str | None = None) -> dict:
     """Run the seed-2 handover study (R→H direction) and analyse it.
 
     Args:
@@ -344,9 +345,20 @@ def handover_study(n_partners: int = 7, seed: int = 0, *, dmp_params=None,
       dmp_params: the handover DMP (``None``: the runner's default / tuned config).
       runner: ``runner(key_seed, design, dmp_params, n_partners, partner_seed, batch_size,
         progress)`` -> :class:`HandoverOutcome`; ``None`` = :func:`jaxtele.tuning.runners.handover_runner`.
+      backend: physics backend of the default runner (``"auto"`` | ``"c"`` | ``"mjx"``; ``None`` =
+        ``"auto"``: C MuJoCo on a CPU-only JAX); checked before anything runs. Only for the
+        default runner (a custom ``runner`` gets none).
     """
+    if backend is not None or runner is None:
+        from jaxtele.sim.handover import resolve_backend
+
+        backend = resolve_backend("auto" if backend is None else backend)
     if runner is None:
-        from jaxtele.tuning.runners import handover_runner as runner
+        import functools
+
+        from jaxtele.tuning.runners import handover_runner
+
+        runner = functools.partial(handover_runner, backend=backend)
     design = handover_design(n_partners, seed=seed, n_base=n_base, speed_reps=speed_reps,
                              verbal_reps=verbal_reps)
     t0 = time.perf_counter()
@@ -359,6 +371,8 @@ def handover_study(n_partners: int = 7, seed: int = 0, *, dmp_params=None,
                      "speed_reps": speed_reps, "verbal_reps": verbal_reps,
                      "speed_factors": list(SPEED_FACTORS), "seed": seed}
     res["timing"] = {"seconds": wall, "trials_per_s": design.n / wall if wall > 0 else float("nan")}
+    if backend is not None:
+        res["timing"]["backend"] = backend
     return res
 
 
