@@ -67,8 +67,15 @@ def bench_plank(batches, seconds, repeats):
     return rows
 
 
-def bench_handover(batches, seconds, repeats):
+def bench_handover(batches, seconds, repeats, paths=("mjx", "c")):
+    """Handover trial-s per wall-s: MJX (``_run_batch_tau``) and the C-MuJoCo lockstep backend.
+
+    The C rows time :func:`jaxtele.sim.handover.rollout_handover` with ``backend="c"`` (controller
+    compile in ``jit_s``; ``threads`` = stepping threads) — MuJoCo's C engine in float64, one
+    batched float32 controller call per 10 ms tick.
+    """
     from jaxtele.sim import handover as H
+    from jaxtele.sim import handover_c as HC
     from jaxtele.sim import partners as PT
 
     T = int(round(seconds / H.DT_TICK))
@@ -79,11 +86,21 @@ def bench_handover(batches, seconds, repeats):
     rows = []
     for B in batches:
         trials = jax.tree.map(lambda x, B=B: jnp.broadcast_to(x, (B,) + jnp.shape(x)), tr)
-        jit_s, run_s = _bench(lambda trials=trials: H._run_batch_tau(p, trials), repeats)
-        rows.append(dict(scene="handover", path="mjx", batch=B, sim_seconds=seconds, jit_s=jit_s,
-                         run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
-                         steps_per_s=B * T * H.SUBSTEPS / run_s))
-        print(_fmt(rows[-1]), flush=True)
+        if "mjx" in paths:
+            jit_s, run_s = _bench(lambda trials=trials: H._run_batch_tau(p, trials), repeats)
+            rows.append(dict(scene="handover", path="mjx", batch=B, sim_seconds=seconds,
+                             jit_s=jit_s, run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                             steps_per_s=B * T * H.SUBSTEPS / run_s))
+            print(_fmt(rows[-1]), flush=True)
+        if "c" in paths:
+            threads = HC.default_threads()
+            jit_s, run_s = _bench(lambda trials=trials, th=threads: H.rollout_handover(
+                trials, p, backend="c", threads=th)[1], repeats)
+            rows.append(dict(scene="handover", path="c_mujoco", batch=B, sim_seconds=seconds,
+                             jit_s=jit_s, run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                             steps_per_s=B * T * H.SUBSTEPS / run_s, threads=threads,
+                             trials_per_s=B / run_s))
+            print(_fmt(rows[-1]), flush=True)
     return rows
 
 
@@ -99,6 +116,7 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per trial")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--scenes", default="plank,handover")
+    ap.add_argument("--handover-paths", default="mjx,c", help="handover paths: mjx and/or c")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     batches = [int(b) for b in a.batches.split(",") if b]
@@ -107,7 +125,7 @@ def main(argv=None):
     if "plank" in scenes:
         rows += bench_plank(batches, a.seconds, a.repeats)
     if "handover" in scenes:
-        rows += bench_handover(batches, a.seconds, a.repeats)
+        rows += bench_handover(batches, a.seconds, a.repeats, tuple(a.handover_paths.split(",")))
     dev = jax.devices()[0]
     out = {"name": "sim", "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
            "cpu_count": os.cpu_count(), "machine": platform.processor() or platform.machine(),

@@ -11,19 +11,40 @@ Control loop (per 10 ms tick, 100 Hz as the seed's FRI interpolation; physics at
    orientation of the hand, held — the seed's forearm-following/Bezier orientation strategy is
    left to the DMP module).
 4. Prioritised IK (eqs. (10)-(14)): position first, orientation in the null space.
+   Joint-range clamping (our addition; the KRC enforces software joint limits): a joint within
+   :data:`JOINT_MARGIN` of its range that the solution drives outwards is removed from both
+   tasks and (11)-(14) re-solved; set-points stay :data:`JOINT_GUARD` inside the range. Without
+   it, holding the start orientation drove joint 6 (hydraulic lift) or joint 4 (lying under the
+   car) into its range stop, the position servo saturated and *every* speed showed "safety
+   stops" that were joint-limit artefacts (C backend, 105 R→H trials: 25 stops, Sp. 1-5 alike).
 5. A jerk/acceleration/velocity limiter (JAX twin of the ruckig interpolation) integrates the
    joint velocities to position set-points for the position actuators.
 6. **Safety stop**: if any joint's actuator torque reaches :data:`SAFETY_FRACTION` of its torque
    limit (176/176/100/100/100/30/30 N m), the robot freezes (set-points = measured q) and the
-   trial fails — the seed's main failure at the highest speed (Sp. 1).
+   trial fails — the seed's main failure at the highest speed (Sp. 1, which the seed defines as
+   "same speed as human"; Sp. 5 = 1/4). In this model it does **not** emerge: with the scene's
+   servo gains (kp 2000/2000/1000/1000/500/200/100 N m/rad) and the limiter, the peak torque
+   ratio grows with speed (R→H medians 0.35 at Sp. 1 … 0.24 at Sp. 5, maxima < 0.5) but stays
+   far below 0.95. Calibrations tried and *not* adopted: limiter 40 rad/s^2 / 1000 rad/s^3 or
+   100 / 5000 (maxima 0.70-0.78, noise-driven at every speed, no stop); servo kp × 3 / × 4 (no
+   stop) and × 8 (stops at Sp. 1-5 = 20/19/12/4/1 of 21) — the stops come from the 100 Hz
+   set-point steps, whose size follows the joint speed, and the robot's joint speed depends on
+   the speed factor only weakly (it tracks the hand), so no gain gives the seed's "Sp. 1 only".
 7. Coordinator (seed 2 §III-E): R→H — when the grasp site is within :data:`EXCHANGE_TOL` of the
    hand after the human's reach ended, the human grips (weld on) and the robot opens its fingers
-   :data:`RELEASE_DELAY` later. H→R — the robot closes its fingers and the human lets go
-   (weld off) :data:`RELEASE_DELAY` later.
+   :data:`RELEASE_DELAY` later. H→R — within :data:`EXCHANGE_TOL_H2R` (2 cm; calibrated: at 5 cm
+   the fingers closed up to 4 cm off the 4 cm-thick bar and dropped it in 71 % of H→R trials,
+   at 2 cm 23 %), the robot closes its fingers and the human lets go (weld off)
+   :data:`RELEASE_DELAY` later.
 8. Operating space: if the goal attractor dominates (gate ``w_g > 0.5``) while the hand is still
    outside the robot's operating space (:data:`WORKSPACE_RADIUS` from the shoulder), the
    coordinator aborts (``WORKSPACE``) — the seed's verbal-trigger failure ("instructing the robot to
    start moving before they had moved their own hand into the operating space").
+
+Backends (:func:`rollout_handover`): the tick's controller logic is one pure function,
+:func:`controller_tick`, run inside the MJX ``lax.scan`` (``backend="mjx"``) and, batched per
+tick, in lockstep with C MuJoCo (``backend="c"``, :mod:`jaxtele.sim.handover_c`); ``"auto"``
+picks C on a CPU-only JAX.
 
 Outcome codes :data:`HANDOVER_OUTCOMES`: TIMEOUT 0, SUCCESS 1, SAFETY_STOP 2, WORKSPACE 3,
 DROPPED 4 (the object left the robot's fingers before the exchange, or was not held after an H→R).

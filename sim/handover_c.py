@@ -19,9 +19,14 @@ Per tick ``k`` (seed 2's 100 Hz FRI loop):
 3. The log row: grasp site and object centre after the last substep (``site_xpos`` of
    ``mj_step`` is the pre-integration kinematics of that substep, as in ``mjx.step``).
 
-Stepping threads. MuJoCo releases the GIL inside ``mj_step``; measured on the 2-core CI box
-(seed-size study, B = 525, 700 ticks) the pool of :func:`default_threads` chunks gives the
-figure in ``benchmarks/results/sim_handover_c.json``; ``threads=1`` is a plain loop.
+Stepping threads. MuJoCo releases the GIL inside ``mj_step`` (two threads of 20 000-step
+``mj_step`` calls: 0.18 s vs 0.25 s serial), but one handover substep is only ~6 µs of C against a
+few µs of Python per call, so on the shared 2-core CPU a 2-thread pool was *slower* at batch 64
+(94 vs 101 trial-s/s, ``benchmarks/results/sim_handover_c.json``). The default is therefore the
+plain loop (``threads=1``); ``threads=n`` / ``JAXTELE_SIM_THREADS`` splits the batch into n chunks.
+
+Speed (2-core CPU, float64 physics): 23 trial-s/s at batch 1, ~100 trial-s/s at batch 64; the
+seed-size study (525 trials × 7 s in one batch) in 74 s including the controller compile.
 """
 
 from __future__ import annotations
@@ -41,11 +46,11 @@ _PACK = 13   # ctrl (9) + weld + exchanged + ws_fail + stopped
 
 
 def default_threads() -> int:
-    """Stepping threads (``JAXTELE_SIM_THREADS`` or the CPU count, at most 8)."""
+    """Stepping threads: ``JAXTELE_SIM_THREADS``, else 1 (the plain loop; see the module docstring)."""
     env = os.environ.get("JAXTELE_SIM_THREADS")
     if env:
         return max(1, int(env))
-    return max(1, min(8, os.cpu_count() or 1))
+    return 1
 
 
 @functools.partial(jax.jit, static_argnames=("layout",))
