@@ -114,14 +114,40 @@ def _plank_yaw(quat):
     return jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def _agent_tick(technique: str, params, scene, st, base, log, inp):
+    """One control tick of the agent (shared by the MJX scan and the C-MuJoCo lockstep path).
+
+    ``log`` carries the plank pose, pad contacts and measured arm angles at the end of the previous
+    tick; ``inp = (q_u (2, 3), valid, lean, yaw)``. Returns ``(state, base, cmd (9,))``.
+    """
+    from jaxtele.arbitration import agent_step, make_obs, plank_faces
+
+    dt = scene.dt_tick
+    size = jnp.asarray(scene.layout.plank_half, jnp.float32) * 2.0
+    q_u, v, le, ya = inp
+    c, s = jnp.cos(base[2]), jnp.sin(base[2])
+    R = jnp.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]], jnp.float32)
+    plank_pos = jnp.asarray(log.plank_pos, jnp.float32)
+    p_t = R @ (plank_pos - jnp.concatenate([base[:2], jnp.zeros((1,), jnp.float32)]))
+    faces = plank_faces(p_t, _plank_yaw(jnp.asarray(log.plank_quat, jnp.float32)) - base[2], size)
+    obs = make_obs(q_u, jnp.asarray(log.q_arms, jnp.float32), faces,
+                   contact=jnp.asarray(log.contact).astype(jnp.float32), valid=v, dt=dt,
+                   lean_rad=le, yaw_rad=ya)
+    st, q_cmd, info = agent_step(params, technique, st, obs, mirror=True)
+    bc = info["base_cmd"]
+    yaw_new = base[2] + bc[1] * dt
+    xy = base[:2] + bc[0] * dt * jnp.stack([jnp.cos(yaw_new), jnp.sin(yaw_new)])
+    base = jnp.concatenate([xy, yaw_new[None]]).astype(jnp.float32)
+    cmd = jnp.concatenate([jnp.reshape(q_cmd, (-1,)), base]).astype(jnp.float32)
+    return st, base, cmd
+
+
 @functools.partial(jax.jit, static_argnames=("technique",))
 def _closed_loop_batch(technique: str, params, qm, valid, lean, yaw):
-    from jaxtele.arbitration import agent_step, init_agent_state, make_obs, plank_faces
+    from jaxtele.arbitration import init_agent_state
 
     scene = P.plank_scene()
     mx = P.plank_mjx_model()
-    dt = scene.dt_tick
-    size = jnp.asarray(scene.layout.plank_half, jnp.float32) * 2.0
     q0 = jnp.stack([jnp.asarray(P.POSE_REST, jnp.float32)] * 2)
 
     def one(qm_, valid_, lean_, yaw_):
@@ -131,19 +157,7 @@ def _closed_loop_batch(technique: str, params, qm, valid, lean, yaw):
 
         def tick(carry, inp):
             d, st, base, log = carry
-            q_u, v, le, ya = inp
-            c, s = jnp.cos(base[2]), jnp.sin(base[2])
-            R = jnp.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]], jnp.float32)
-            p_t = R @ (log.plank_pos - jnp.concatenate([base[:2], jnp.zeros((1,))]))
-            faces = plank_faces(p_t, _plank_yaw(log.plank_quat) - base[2], size)
-            obs = make_obs(q_u, log.q_arms, faces, contact=log.contact.astype(jnp.float32),
-                           valid=v, dt=dt, lean_rad=le, yaw_rad=ya)
-            st, q_cmd, info = agent_step(params, technique, st, obs, mirror=True)
-            bc = info["base_cmd"]
-            yaw_new = base[2] + bc[1] * dt
-            xy = base[:2] + bc[0] * dt * jnp.stack([jnp.cos(yaw_new), jnp.sin(yaw_new)])
-            base = jnp.concatenate([xy, yaw_new[None]])
-            cmd = jnp.concatenate([jnp.reshape(q_cmd, (-1,)), base]).astype(jnp.float32)
+            st, base, cmd = _agent_tick(technique, params, scene, st, base, log, inp)
             d, log = P.mjx_tick(scene, mx, d, cmd)
             return (d, st, base, log), log
 
@@ -155,10 +169,54 @@ def _closed_loop_batch(technique: str, params, qm, valid, lean, yaw):
         return jax.vmap(one)(qm, valid, lean, yaw)
 
 
+@functools.partial(jax.jit, static_argnames=("technique",))
+def _agent_tick_batch(technique: str, params, st, base, log, inp):
+    """:func:`_agent_tick` over the batch (the C-MuJoCo path calls this once per tick)."""
+    scene = P.plank_scene()
+    return jax.vmap(lambda s_, b_, l_, i_: _agent_tick(technique, params, scene, s_, b_, l_, i_))(
+        st, base, log, inp)
+
+
+def _closed_loop_c(technique: str, params, qm, valid, lean, yaw, threads=None):
+    """The agent in lockstep with C-MuJoCo physics (see :mod:`jaxtele.sim.plank_c`)."""
+    from jaxtele.arbitration import init_agent_state
+    from jaxtele.sim.plank_c import closed_loop_c
+
+    B = qm.shape[0]
+    q0 = np.broadcast_to(np.stack([np.asarray(P.POSE_REST, np.float32)] * 2), (B, 2, 3))
+    st = jax.vmap(init_agent_state)(jnp.asarray(q0))
+    carry = (st, jnp.zeros((B, 3), jnp.float32))
+
+    def controller(carry, log, inp):
+        st, base = carry
+        log = P.TickLog(plank_pos=log.plank_pos.astype(np.float32),
+                        plank_quat=log.plank_quat.astype(np.float32), contact=log.contact,
+                        q_arms=log.q_arms.astype(np.float32), base=log.base, ee=log.ee)
+        st, base, cmd = _agent_tick_batch(technique, params, st, base, log, inp)
+        return (st, base), cmd
+
+    return closed_loop_c(controller, carry, (qm, valid, lean, yaw), q0, threads=threads)
+
+
+BACKENDS = ("auto", "mjx", "c")
+
+
+def resolve_backend(backend: str) -> str:
+    """``"auto"`` -> ``"c"`` on a CPU-only JAX, ``"mjx"`` with an accelerator; checks the name."""
+    from jaxtele.errors import UnknownNameError
+
+    if backend not in BACKENDS:
+        raise UnknownNameError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "c" if jax.default_backend() == "cpu" else "mjx"
+    return backend
+
+
 def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int = 5, *,
                      duration: float = 12.0, sensor=None, latency_frames: int = 2,
-                     return_logs: bool = False) -> PlankTrials:
-    """Simulate ``tries`` plank trials per user with one technique (seed 1 §V-C), in MJX.
+                     return_logs: bool = False, backend: str = "auto",
+                     threads: int | None = None) -> PlankTrials:
+    """Simulate ``tries`` plank trials per user with one technique (seed 1 §V-C).
 
     Args:
       key: ``jax.random.PRNGKey``; every trial gets its own stream (user noise, sensor noise).
@@ -171,6 +229,12 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
       sensor: :class:`jaxtele.sim.sensor.SensorParams` (None: Kinect defaults); ``False``: a
         perfect sensor (the user's own angles, lean and yaw, no skeleton/Kinect/retargeting).
       latency_frames: whole-frame sensor latency (static).
+      backend: ``"mjx"`` (batched MJX; sharded over every visible device), ``"c"`` (C MuJoCo in
+        float64, the trials stepped in lockstep with one batched controller call per tick —
+        :mod:`jaxtele.sim.plank_c`) or ``"auto"`` (``"c"`` when JAX's default backend is the CPU,
+        else ``"mjx"``). The user, sensor and retargeting pipeline and the agent are the same JAX
+        code on both.
+      threads: stepping threads of the C backend (``None``: CPU count, at most 8).
 
     Returns :class:`PlankTrials` with leading shape (n_users, tries); ``outcome`` codes index
     :data:`jaxtele.sim.OUTCOMES`.
@@ -182,6 +246,7 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
 
     tid = technique_id(technique)
     name = TECHNIQUES[tid]
+    backend = resolve_backend(backend)
     n_users = validate_users(users)
     tries, duration = _check_common(key, tries, duration)
     params = default_agent_params(jnp.float32) if agent_params is None else agent_params
@@ -209,10 +274,18 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
     if name == "FREE":
         cmds = _free_batch(qm, valid, lean, yaw, params)
         q0 = jnp.broadcast_to(jnp.stack([jnp.asarray(P.POSE_REST, jnp.float32)] * 2), (B, 2, 3))
-        logs, out = P.rollout_commands(q0, cmds)
+        if backend == "c":
+            from jaxtele.sim.plank_c import rollout_commands_batch_c
+
+            logs, out = rollout_commands_batch_c(np.asarray(q0), np.asarray(cmds), threads=threads)
+        else:
+            logs, out = P.rollout_commands(q0, cmds)
     else:
-        logs = _closed_loop_batch(name, params, qm, valid, lean, yaw)
-        out = P.classify_batch(logs.plank_pos, logs.contact)
+        if backend == "c":
+            logs = _closed_loop_c(name, params, qm, valid, lean, yaw, threads)
+        else:
+            logs = _closed_loop_batch(name, params, qm, valid, lean, yaw)
+        out = P.classify_batch(jnp.asarray(logs.plank_pos, jnp.float32), logs.contact)
     sh = lambda x: jnp.reshape(x, (n_users, tries) + x.shape[1:])
     return PlankTrials(
         outcome=sh(out.outcome), grasped=sh(out.grasped), transported=sh(out.transported),

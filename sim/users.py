@@ -13,8 +13,24 @@ one that counts, the robot's left arm mirrors it; the left arm makes the release
 Error sources (all per user; the distributions are in :data:`POPULATIONS`):
 
 * ``bias`` (2, 3) rad — the user's individual joint-mapping bias (seed 1: "viewpoint,
-  individually-unique and unilateral human-side control imprecision"). Assumption: N(0, 0.04) rad
-  expert, N(0, 0.10) rad novice.
+  individually-unique and unilateral human-side control imprecision"): the systematic part of
+  the whole chain from intention to robot angle — misjudged depth and height of the pads seen from
+  the fixed viewpoint, the user's proprioceptive error, NiTE's systematic shoulder/elbow angle
+  errors and the retargeting's body-proportion mismatch (the Kinect model adds only the *random*
+  sensor errors). Assumption, **calibrated** (see below): N(0, 0.10) rad expert, N(0, 0.16) rad
+  novice, clipped to ±0.55 rad.
+* ``aim_sd`` — the per-trial part of the same error: in every trial the user misjudges where the
+  plank's sides are by an offset drawn once for the trial, N(0, aim_sd²) rad on each joint of the
+  pre-grasp/squeeze/lift targets (seed 1: "viewpoint" imprecision; a new attempt is a new
+  judgement). Assumption, **calibrated**: 0.08 rad expert, 0.24 rad novice.
+
+  Calibration of ``bias`` and ``aim_sd``: with the first guesses (bias 0.04/0.10 rad, no per-trial
+  part) free avateering grasped ~95 % of the time, against seed 1's "agents twice as often as the
+  control" (Fig. 6). The four numbers were raised so that free avateering of the mixed population
+  grasps about half as often as the agents; the split between a per-user and a per-trial part
+  follows the seed's consistent per-user gain (t(14) between -5.2 and -9.9: every user gains,
+  which a purely per-user error — users who always or never grasp — cannot give). The agents'
+  rates, the release rates and the statistics are outputs of the simulation, not targets.
 * ``noise_k`` — **signal-dependent noise** (Harris & Wolpert 1998): the end point of each segment
   is perturbed by N(0, (k |Δq| sqrt(T_ref / T))²), i.e. proportional to the movement amplitude and
   larger for faster movements (speed–accuracy trade-off), T_ref = 1 s. Assumption: k = 0.05 expert,
@@ -53,6 +69,7 @@ WALK_LEAN = 0.4              # forward lean held to walk (rad; -> 0.08 m/s)
 TURN_RATE = 0.6              # what the user expects the robot's yaw rate to be (rad/s)
 WALK_SPEED = 0.08            # m/s
 WALK_DIST = 0.25             # m the user intends to walk to the platform edge
+BIAS_CLIP = 0.55             # rad, |bias| at most (inside the accepted ±0.6 rad)
 
 
 class UserParams(NamedTuple):
@@ -66,14 +83,15 @@ class UserParams(NamedTuple):
     reaction_s: jax.Array    # shape=() reaction delay (s)
     drift_rad_s: jax.Array   # shape=() transport drift rate of θ3 (rad/s, opening)
     turn_dir: jax.Array      # shape=() +1 left, -1 right
+    aim_sd: jax.Array        # shape=() per-trial target misjudgement sd (rad)
 
 
 # population -> (bias sd, noise_k (lo, hi), confidence (lo, hi), tremor (lo, hi) rad,
 #                reaction (lo, hi) s, drift mean, drift sd)
 POPULATIONS = {
-    "expert": dict(bias_sd=0.04, noise_k=(0.03, 0.07), confidence=(0.5, 1.0),
+    "expert": dict(bias_sd=0.10, aim_sd=0.08, noise_k=(0.03, 0.07), confidence=(0.5, 1.0),
                    tremor=(0.004, 0.007), reaction=(0.2, 0.3), drift=(0.01, 0.01)),
-    "novice": dict(bias_sd=0.10, noise_k=(0.08, 0.16), confidence=(0.0, 0.8),
+    "novice": dict(bias_sd=0.16, aim_sd=0.24, noise_k=(0.08, 0.16), confidence=(0.0, 0.8),
                    tremor=(0.006, 0.011), reaction=(0.25, 0.4), drift=(0.06, 0.03)),
 }
 
@@ -96,19 +114,20 @@ def sample_users(key, n: int, population: str = "novice") -> UserParams:
     ks = jax.random.split(key, 8)
     u = lambda k, lohi: jax.random.uniform(k, (n,), minval=lohi[0], maxval=lohi[1])
     return UserParams(
-        bias=P["bias_sd"] * jax.random.normal(ks[0], (n, 2, 3)),
+        bias=jnp.clip(P["bias_sd"] * jax.random.normal(ks[0], (n, 2, 3)), -BIAS_CLIP, BIAS_CLIP),
         noise_k=u(ks[1], P["noise_k"]), confidence=u(ks[2], P["confidence"]),
         tremor_rad=u(ks[3], P["tremor"]), tremor_hz=u(ks[4], (8.0, 12.0)),
         reaction_s=u(ks[5], P["reaction"]),
         drift_rad_s=jnp.maximum(P["drift"][0] + P["drift"][1] * jax.random.normal(ks[6], (n,)), 0.0),
         turn_dir=jnp.where(jax.random.bernoulli(ks[7], 0.5, (n,)), 1.0, -1.0),
+        aim_sd=jnp.full((n,), P["aim_sd"], jnp.float32),
     )
 
 
 _RANGES = {  # field -> (lo, hi) accepted at the boundary
     "bias": (-0.6, 0.6), "noise_k": (0.0, 1.0), "confidence": (0.0, 1.0),
     "tremor_rad": (0.0, 0.1), "tremor_hz": (1.0, 30.0), "reaction_s": (0.0, 2.0),
-    "drift_rad_s": (0.0, 1.0), "turn_dir": (-1.0, 1.0),
+    "drift_rad_s": (0.0, 1.0), "turn_dir": (-1.0, 1.0), "aim_sd": (0.0, 0.6),
 }
 
 
@@ -160,7 +179,8 @@ def user_intent(user: UserParams, key, T: int, dt: float):
     amp = jnp.abs(targets - prev)                                          # (3, 3)
     sd = user.noise_k * amp * jnp.sqrt(T_REF / durs)[:, None]
     eps = jax.random.normal(k[0], (2, 3, 3)) * sd[None]
-    pts = targets[None] + user.bias[:, None, :] + eps                       # (2, 3 segs, 3)
+    aim = user.aim_sd * jax.random.normal(k[3], (2, 1, 3))                  # per trial, all segments
+    pts = targets[None] + user.bias[:, None, :] + aim + eps                 # (2, 3 segs, 3)
     start = jnp.broadcast_to(rest, (2, 3)) + user.bias
     t_starts = user.reaction_s + jnp.cumsum(jnp.stack([0.0, reach + pause, seg + pause]))
     t_lift_end = t_starts[2] + seg

@@ -79,7 +79,7 @@ _PLANK_SCRIPT = textwrap.dedent("""
     from jaxtele.sim import users as U, trials as T
     us = U.sample_users(jax.random.PRNGKey(0), 8)
     res = T.run_plank_trials(jax.random.PRNGKey(1), "FREE", None, us, 1, duration=0.5,
-                             return_logs=True)
+                             return_logs=True, backend="mjx")
     print(json.dumps({"n_dev": len(jax.devices()),
                       "outcome": np.asarray(res.outcome).tolist(),
                       "plank": np.asarray(res.logs.plank_pos)[:, 0, -1].tolist()}))

@@ -194,7 +194,7 @@ def test_sensor_params_range_errors():
 
 def _user(**kw):
     base = dict(bias=np.zeros((2, 3)), noise_k=0.0, confidence=1.0, tremor_rad=0.0,
-                tremor_hz=10.0, reaction_s=0.2, drift_rad_s=0.0, turn_dir=1.0)
+                tremor_hz=10.0, reaction_s=0.2, drift_rad_s=0.0, turn_dir=1.0, aim_sd=0.0)
     base.update(kw)
     return U.UserParams(**{k: jnp.asarray(v, jnp.float32) for k, v in base.items()})
 
@@ -240,10 +240,28 @@ def test_user_drift_opens_the_grasp_at_the_stated_rate():
     assert extra > 0.15
 
 
+def test_per_trial_aim_error_has_the_documented_spread():
+    """aim_sd: one offset per trial on every target; over trials its sd is aim_sd (closed form)."""
+    dt = 0.032
+    u = _user(aim_sd=0.1, confidence=1.0)
+    keys = jax.random.split(jax.random.PRNGKey(3), 600)
+    q = jax.vmap(lambda k: U.user_intent(u, k, 80, dt)[0])(keys)     # (600, T, 2, 3)
+    # noise_k = 0, tremor 0: the pre-grasp pose (hold before the squeeze) = target + aim
+    i = int(round((0.2 + 0.8 + 0.1) / dt))
+    off = np.asarray(q[:, i, 0, :]) - np.asarray(P.POSE_PREGRASP)
+    assert np.std(off, axis=0) == pytest.approx([0.1, 0.1, 0.1], rel=0.12)
+    assert np.abs(np.mean(off, axis=0)).max() < 0.02
+    # the same offset in the squeeze target of the same trial
+    j = int(round((0.2 + 0.8 + 0.2 + 0.48 + 0.05) / dt))
+    off2 = np.asarray(q[:, j, 0, :]) - np.asarray(P.POSE_SQUEEZE)
+    assert np.corrcoef(off[:, 0], off2[:, 0])[0, 1] > 0.95
+
+
 def test_populations_differ_in_the_documented_direction():
     ex = U.sample_users(jax.random.PRNGKey(0), 400, "expert")
     nv = U.sample_users(jax.random.PRNGKey(1), 400, "novice")
-    assert float(jnp.std(nv.bias)) > 2 * float(jnp.std(ex.bias))
+    assert float(jnp.std(nv.bias)) > 1.4 * float(jnp.std(ex.bias))
+    assert float(jnp.min(nv.aim_sd)) > 2 * float(jnp.max(ex.aim_sd))
     assert float(jnp.mean(nv.drift_rad_s)) > 3 * float(jnp.mean(ex.drift_rad_s))
     assert float(jnp.mean(nv.noise_k)) > float(jnp.mean(ex.noise_k))
     assert U.validate_users(ex) == 400
@@ -329,7 +347,7 @@ def test_second_call_with_new_values_does_not_retrace(scripted):
 
 
 def test_noisier_users_grasp_less_under_free(scripted):
-    """FREE (no agent): clean users grasp like the script; biased/noisy users miss (same kernel)."""
+    """FREE (no agent): clean users grasp like the script; biased/noisy users miss."""
     clean = _user(confidence=1.0)
     noisy = _user(confidence=0.0, noise_k=0.3, tremor_rad=0.02,
                   bias=np.array([[0.35, 0.3, -0.3], [0.35, 0.3, -0.3]]))
@@ -339,6 +357,54 @@ def test_noisier_users_grasp_less_under_free(scripted):
     g = np.asarray(res.grasped)
     assert g.shape == (2, 2)
     assert g[0].sum() == 2 and g[1].sum() < g[0].sum()
+
+
+def test_c_batch_equals_one_trial_c_runs(scripted):
+    """The lockstep C-MuJoCo batch (threads) gives exactly the single-trial C rollouts."""
+    from jaxtele.sim.plank_c import rollout_commands_batch_c
+
+    q0, cmds, _, _ = scripted
+    lb, ob = rollout_commands_batch_c(q0, cmds, threads=2)
+    for i in range(len(SCRIPTS)):
+        lc, oc = P.rollout_commands_c(q0[i], cmds[i])
+        np.testing.assert_array_equal(lb.plank_pos[i], lc.plank_pos)
+        np.testing.assert_array_equal(lb.contact[i], lc.contact)
+        assert int(ob.outcome[i]) == int(oc.outcome)
+
+
+def test_agent_in_the_loop_c_backend_rescues_a_too_open_user():
+    """Closed loop on C MuJoCo: a clean user succeeds with and without the agent; a user whose
+    pads stay 0.15 rad too open knocks the plank off under FREE, and NO_DOF's arbitration
+    closes the pads on the plank (grasp + release) — seed 1's Axiom 1 on a hand-built case."""
+    clean = _user(confidence=1.0)
+    wide = _user(confidence=1.0, bias=np.array([[0.0, 0.15, 0.0], [0.0, 0.15, 0.0]]))
+    users = _batch(clean, wide)
+    free = TR.run_plank_trials(jax.random.PRNGKey(0), "FREE", None, users, 1, sensor=False,
+                               duration=11.0, backend="c")
+    agent = TR.run_plank_trials(jax.random.PRNGKey(0), "NO_DOF", None, users, 1, sensor=False,
+                                duration=11.0, backend="c", return_logs=True)
+    assert np.asarray(free.outcome).ravel().tolist() == [P.SUCCESS, P.KNOCKED_OFF]
+    assert np.asarray(agent.outcome).ravel().tolist() == [P.SUCCESS, P.SUCCESS]
+    assert bool(np.all(agent.grasped))
+    # the agent moved the wide user's pads: commanded roll 0.15 rad open, measured roll closed
+    q_r = np.asarray(agent.logs.q_arms)[1, 0, :, 0, 1]
+    t_grasp = float(np.asarray(agent.t_grasp)[1, 0])
+    k = int(t_grasp / P.plank_scene().dt_tick)
+    assert q_r[k] < P.POSE_SQUEEZE[1] + 0.15 - 0.05   # user: +0.05 rad (open), robot: closed
+    # one compiled controller tick for the whole closed-loop run (no per-tick retrace)
+    n = TR._agent_tick_batch._cache_size()
+    TR.run_plank_trials(jax.random.PRNGKey(1), "NO_DOF", None, users, 1, sensor=False,
+                        duration=1.0, backend="c")
+    assert TR._agent_tick_batch._cache_size() == n
+
+
+def test_backend_names_are_checked():
+    from jaxtele.errors import UnknownNameError
+
+    users = _batch(_user())
+    with pytest.raises(UnknownNameError, match="backend"):
+        TR.run_plank_trials(jax.random.PRNGKey(0), "FREE", None, users, 1, backend="gpu")
+    assert TR.resolve_backend("auto") == ("c" if jax.default_backend() == "cpu" else "mjx")
 
 
 # ----------------------------------------------------------------------------- handover physics (C)
