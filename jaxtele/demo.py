@@ -2,7 +2,7 @@
 
 A quick avateering Monte Carlo (seed 1 design, reduced: ``--users`` × ``--tries`` × 5 techniques)
 and a quick handover Monte Carlo (seed 2 design, reduced: ``--partners`` × 3 postures × (1 base +
-5 speeds + 1 verbal)) on ``tuning/configs/tuned.json``, simulated in MJX; prints both result
+5 speeds + 1 verbal)) on ``tuning/configs/tuned.json``; prints both result
 tables and writes the figures and JSON results into ``--out`` (default ``jaxtele_demo/``).
 The full seed-size studies are ``jaxtele evaluate --study avateering|handover``.
 """
@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 
 
-def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int = 1,
-             seed: int = 0, config=None, progress: bool = True, handover: bool = False) -> dict:
+def run_demo(out="jaxtele_demo", users: int = 10, tries: int = 3, partners: int = 2,
+             seed: int = 0, config=None, progress: bool = True, handover: bool = True) -> dict:
     """Run both quick studies; returns ``{"avateering": result, "handover": result, "files": [...]}``."""
     from jaxtele.tuning import _cache, configs, plots, report
     from jaxtele.tuning.studies import avateering_study, handover_study
@@ -39,10 +39,7 @@ def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int =
         files += plots.plot_handover(ho, out / "handover.png")
         files.append(report.write_json(ho, out / "handover.json"))
     else:
-        # The MJX handover scene compiles for a long time on a CPU (tens of minutes on a small
-        # machine); it is opt-in until its CPU cost is measured (issue 6/7 follow-ups).
-        print("handover Monte Carlo skipped: run `jaxtele demo --handover` "
-              "or `jaxtele evaluate --study handover` (slow MJX compile on CPU)")
+        print("handover Monte Carlo skipped (--no-handover)")
     print()
     for f in files:
         print(f"wrote {f}")
@@ -52,19 +49,18 @@ def run_demo(out="jaxtele_demo", users: int = 6, tries: int = 2, partners: int =
 
 def _cmd(args) -> int:
     run_demo(args.out, args.users, args.tries, args.partners, args.seed, args.config,
-             progress=not args.quiet, handover=args.handover)
+             progress=not args.quiet, handover=not args.no_handover)
     return 0
 
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job: quick avateering + handover Monte Carlo")
     p.add_argument("--out", default="jaxtele_demo", help="folder for the plots and JSON")
-    p.add_argument("--users", type=int, default=6, help="avateering users (x 5 techniques)")
-    p.add_argument("--tries", type=int, default=2, help="tries per technique and user")
-    p.add_argument("--partners", type=int, default=1, help="handover partners (x 3 postures x 7)")
+    p.add_argument("--users", type=int, default=10, help="avateering users (x 5 techniques)")
+    p.add_argument("--tries", type=int, default=3, help="tries per technique and user")
+    p.add_argument("--partners", type=int, default=2, help="handover partners (x 3 postures x 7)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default=None, help="tuned config ('default' = embedded defaults)")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--handover", action="store_true",
-                   help="also run the quick MJX handover study (slow to compile on a CPU)")
+    p.add_argument("--no-handover", action="store_true", help="skip the handover study")
     p.set_defaults(func=_cmd)

@@ -345,3 +345,23 @@ def test_evaluate_holdout_pairs_default_and_fitted():
     assert ev["fitted"]["grasp_rate"] == pytest.approx(0.9, abs=0.08)
     assert ev["grasp_gain"] > 0.2 and ev["paired_t"]["p"] < 0.01
     assert ev["held_out_user_seed"] == 1_000_003
+
+
+def test_demo_main_job_runs_both_studies_small(tmp_path, capsys):
+    """`jaxtele demo` at a tiny size: both studies run on the shipped tuned config, both tables
+    print, every plot and JSON is written and the JSON has the documented keys."""
+    from jaxtele.demo import run_demo
+
+    r = run_demo(tmp_path / "demo", users=2, tries=1, partners=1, seed=0, progress=False)
+    out = capsys.readouterr().out
+    assert "Avateering study" in out and "FREE" in out and "TWO_DOF" in out
+    assert r["handover"] is not None and "handover" in out.lower()
+    assert r["avateering"]["n"] == 2 * 1 * 5
+    assert r["handover"]["n"] == 1 * 3 * 7
+    for f in r["files"]:
+        assert (tmp_path / "demo" / f).exists() or __import__("pathlib").Path(f).exists()
+    av = json.loads((tmp_path / "demo" / "avateering.json").read_text())
+    assert set(av["techniques"]) == set(designs.TECHNIQUE_NAMES)
+    assert 0.0 <= av["techniques"]["FREE"]["grasp_rate"] <= 1.0
+    ho = json.loads((tmp_path / "demo" / "handover.json").read_text())
+    assert ho["study"] == "handover"
