@@ -120,8 +120,12 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
 
 
 def handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_size=None,
-                    progress=False):
-    """Handover trials of ``design`` (R→H) in the MJX handover scene (seed 2)."""
+                    progress=False, backend="auto"):
+    """Handover trials of ``design`` (R→H) in the handover scene (seed 2).
+
+    ``backend``: ``"c"`` (C MuJoCo in lockstep with the batched JAX controller), ``"mjx"`` or
+    ``"auto"`` (``"c"`` on a CPU-only JAX) — :func:`jaxtele.sim.handover.rollout_handover`.
+    """
     import jax
     import jax.numpy as jnp
 
