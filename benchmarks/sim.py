@@ -53,6 +53,33 @@ def bench_plank(batches, seconds, repeats):
                          run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
                          steps_per_s=steps / run_s))
         print(_fmt(rows[-1]), flush=True)
+    # C MuJoCo lockstep batch (jaxtele.sim.plank_c): the same open-loop commands, float64
+    from jaxtele.sim.plank_c import default_threads, rollout_commands_batch_c
+
+    for B in batches:
+        qb = np.broadcast_to(q0, (B, 2, 3)).copy()
+        cb = np.broadcast_to(cmds, (B,) + cmds.shape).copy()
+        th = default_threads()
+        jit_s, run_s = _bench(lambda qb=qb, cb=cb, th=th: rollout_commands_batch_c(qb, cb, threads=th)[1],
+                              repeats)
+        rows.append(dict(scene="plank", path="c_batch", batch=B, sim_seconds=seconds, jit_s=jit_s,
+                         run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                         steps_per_s=B * T * P.SUBSTEPS / run_s, threads=th))
+        print(_fmt(rows[-1]), flush=True)
+    # the agent in the loop on the C backend (NO_DOF, perfect sensor; one controller call per tick)
+    from jaxtele.sim import trials as TR
+    from jaxtele.sim import users as U
+
+    for B in batches:
+        us = U.sample_users(jax.random.PRNGKey(0), B, "mixed")
+        fn = lambda us=us: TR.run_plank_trials(jax.random.PRNGKey(1), "NO_DOF", None, us, 1,
+                                               duration=max(seconds, 0.5), sensor=False,
+                                               backend="c").outcome
+        jit_s, run_s = _bench(fn, repeats)
+        rows.append(dict(scene="plank", path="c_agent", batch=B, sim_seconds=seconds, jit_s=jit_s,
+                         run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
+                         steps_per_s=B * T * P.SUBSTEPS / run_s))
+        print(_fmt(rows[-1]), flush=True)
     # C MuJoCo peer: the same trial, one process, float64 (warm-up call first: classification jit)
     P.rollout_commands_c(q0, cmds[:2])
     run_c = np.inf

@@ -1,4 +1,4 @@
-"""jaxtele.sim: MJX scenes and batched trials (plank task, handover task, synthetic users, sensors).
+"""jaxtele.sim: scenes and batched trials in MJX or C MuJoCo (plank, handover, synthetic users, sensors).
 
 Importable as ``jaxtele.sim`` (pyproject maps the top-level ``sim/`` folder to that package).
 
@@ -7,7 +7,10 @@ Importable as ``jaxtele.sim`` (pyproject maps the top-level ``sim/`` folder to t
 * :mod:`~jaxtele.sim.handover` — LWR4 handover controller, safety stop, :data:`HANDOVER_OUTCOMES`.
 * :mod:`~jaxtele.sim.users`, :mod:`~jaxtele.sim.sensor` — synthetic avateering users, Kinect model.
 * :mod:`~jaxtele.sim.partners` — synthetic handover partners (postures, speeds, triggers).
-* :mod:`~jaxtele.sim.trials` — :func:`run_plank_trials`, :func:`run_handover_trials`.
+* :mod:`~jaxtele.sim.trials` — :func:`run_plank_trials`, :func:`run_handover_trials`
+  (``backend="auto" | "mjx" | "c"``).
+* :mod:`~jaxtele.sim.plank_c`, :mod:`~jaxtele.sim.handover_c` — the C-MuJoCo lockstep backends
+  (float64 physics, one batched JAX controller call per tick).
 * :mod:`~jaxtele.sim.render` — single C-MuJoCo trials rendered to GIF.
 """
 

@@ -451,19 +451,21 @@ def handover_runs():
     trials = [
         _handover_trial(H.R2H, 1.8, 0.55),     # Sp. 3 (1/2 human speed), visual trigger
         _handover_trial(H.H2R, 1.8, 0.55),
-        _handover_trial(H.R2H, 0.12, 0.55),    # far faster than any Sp.: torque limit
+        # far faster than any Sp.: the gate hands over to the goal while the hand is still
+        # outside the operating space -> workspace abort (the jerk/acceleration limiter keeps
+        # the torques below the safety stop; the stop latch is tested in test_handover_c.py)
+        _handover_trial(H.R2H, 0.12, 0.55),
         _handover_trial(H.R2H, 0.9, 0.0, t0=1.6),   # verbal GO 1.6 s before the hand moves
     ]
     batch = jax.tree.map(lambda *x: np.stack(x), *trials)
-    logs, res = H.rollout_handover(batch)
+    logs, res = H.rollout_handover(batch, backend="mjx")
     return batch, jax.tree.map(np.asarray, logs), jax.tree.map(np.asarray, res)
 
 
 @pytest.mark.slow   # a second MJX compile (8-12 min on the shared CPU); C-MuJoCo twin runs by default
 def test_handover_outcomes(handover_runs):
     _, _, res = handover_runs
-    assert res.outcome.tolist() == [H.H_SUCCESS, H.H_SUCCESS, H.H_SAFETY, H.H_WORKSPACE]
-    assert res.max_torque_ratio[2] >= H.SAFETY_FRACTION
+    assert res.outcome.tolist() == [H.H_SUCCESS, H.H_SUCCESS, H.H_WORKSPACE, H.H_WORKSPACE]
     assert res.max_torque_ratio[0] < H.SAFETY_FRACTION
 
 

@@ -313,6 +313,26 @@ def test_soft_contact_against_hand_built_geometry():
     assert c(p(0.16, y_face + 0.01, -0.11 + 0.012 + 0.025 - 0.01)) > 0.98  # pad overlaps the side
 
 
+def test_grip_hold_against_hand_built_geometry():
+    """Grip-hold model: a pad at the plank's centre holds (~1), at U_HOLD along the plank 1/2,
+    at its end (8 cm) ~0; the offset across the face (depth) and height do not count."""
+    import jax.numpy as jnp
+    from jaxtele.tuning import agent_fit as af
+
+    from jaxtele.arbitration import plank_faces
+
+    f = plank_faces(jnp.asarray(af.PLANK_CENTER), jnp.zeros(()), jnp.asarray(af.PLANK_SIZE))
+    i_right = int(np.argmin(np.asarray(f.normal)[:, 1]))
+    y_face = af.PLANK_CENTER[1] - af.PLANK_SIZE[1] / 2
+    h = lambda dx, dy=0.0, dz=0.0: float(af._grip_hold(
+        jnp.array([af.PLANK_CENTER[0] + dx, y_face + dy, af.PLANK_CENTER[2] + dz]), f, i_right))
+    assert h(0.0) > 0.999
+    assert h(af.U_HOLD) == pytest.approx(0.5, abs=1e-3)
+    assert h(-af.U_HOLD) == pytest.approx(0.5, abs=1e-3)
+    assert h(0.08) < 1e-3
+    assert h(0.0, dy=0.01, dz=0.02) == pytest.approx(h(0.0), abs=1e-6)
+
+
 def test_smoothmax_bounds():
     import jax.numpy as jnp
     from jaxtele.tuning import agent_fit as af

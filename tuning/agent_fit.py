@@ -16,8 +16,18 @@ Why a surrogate. MJX contacts are not reverse-mode differentiable (the constrain
   both pads in contact while their mean height is ``LIFT_DZ`` above the plank's rest centre,
   ``G = smoothmax_k c_r(k) c_l(k) σ((z̄_k - z_rest - LIFT_DZ)/T_z)`` (``smoothmax`` = log-mean-exp
   with sharpness 30);
+* a **grip-hold (slip) model**: a side squeeze holds the plank through the turn and the walk
+  only if the pads grip it near its centre of mass: with ``Δu_i`` the pad's offset from its face
+  centre along the plank's long axis at the grasp tick, the grip holds with probability
+  ``H_k = σ((U_HOLD - |Δu_r|)/T_HOLD) σ((U_HOLD - |Δu_l|)/T_HOLD)``, ``U_HOLD = 4 cm``,
+  ``T_HOLD = 5 mm``. Calibrated on the C-MuJoCo plank trials (NO_DOF, 15 held-out users × 5
+  tries, default parameters): 17 of the 31 drops during transport had the pads more than 4 cm
+  from the plank's centre along it (the plank pivots out of an end grip), against 3 of the 29
+  successes. The other drops (pads gripping the plank with their lower edge after an elbow-up
+  IK solution) are not modelled;
 * a **soft release-success model**: the lock is released during the user's release gesture and
-  not before: ``R = G · smoothmax_{k∈gesture} rel_k · (1 - smoothmax_{k∉gesture} rel_k)``;
+  not before, after a grasp that holds:
+  ``R = smoothmax_k(g_k H_k) · smoothmax_{k∈gesture} rel_k · (1 - smoothmax_{k∉gesture} rel_k)``;
 * a **discreetness penalty**: the mean commanded-path deviation from the user's path
   (``info["path_dev_m"]``) in cm.
 
@@ -31,9 +41,9 @@ half-plane margins, field base and growth, dot threshold, α, speed threshold, r
 roll/hold), parameterised as ``θ = θ₀ exp(z)`` (all positive), ``|z| ≤ 1.5``; parameters a
 technique does not use get zero gradient and stay put (the JIT field for the non-JIT techniques).
 
-Known limits (measured, see the issue-7 report): the surrogate's lock is rigid (no slip), so its
-release model misses the MJX drops during transport; with 8 users the loss landscape is rough
-(single trials flip) and the fit overfits the training users.
+Known limits (measured, see the issue-7 report): the surrogate's plank does not move, so its lock
+is rigid apart from the grip-hold model above; with few users the loss landscape is rough (single
+trials flip) and the fit overfits the training users (use >= 32).
 
 Evaluation is always hard: :func:`evaluate_holdout` runs the MJX plank trials
 (:mod:`jaxtele.tuning.runners`) on users of a *different* seed with the defaults and the fitted
@@ -50,7 +60,7 @@ from jaxtele.tuning.fit import FitResult, optimize
 from jaxtele.errors import UnknownNameError
 
 FIT_FIELDS = ("radius_m", "plane_margin_y_m", "plane_margin_z_m", "front_margin_m",
-              "field_base_m_s", "field_growth_1_s", "dot_threshold", "alpha_rad",
+              "goal_inset_m", "field_base_m_s", "field_growth_1_s", "dot_threshold", "alpha_rad",
               "speed_threshold_m_s", "release_roll_rad", "release_hold_s")
 DT = 0.032                 # control tick of the plank sim (8 × 4 ms)
 SERVO_TAU_S = 0.05         # position-servo lag of the kinematic arm
@@ -63,6 +73,8 @@ T_Z = 0.003
 W_RELEASE = 0.5
 LAMBDA_DEV = 0.02
 TEMP_SCALE = 0.1           # the soft gates' temperatures × this during the fit (see module doc)
+U_HOLD = 0.04              # m, grip-hold model: pads within this of the plank centre along it
+T_HOLD = 0.005             # m, its softness
 
 class Users(NamedTuple):
     q_user: np.ndarray     # shape=(B, T, 2, 3) user arm angles per tick (after the sensor), rad
@@ -115,6 +127,15 @@ def _soft_contact(p, faces, i_face):
             * s((h[1] + PAD_HALF[1] - jnp.abs(dv)) / T_CONTACT))
 
 
+def _grip_hold(p, faces, i_face):
+    """Grip-hold probability of one pad at ``p`` on face ``i_face`` (see the module docstring)."""
+    import jax
+    import jax.numpy as jnp
+
+    du = jnp.dot(p - faces.center[i_face], faces.u[i_face])
+    return jax.nn.sigmoid((U_HOLD - jnp.abs(du)) / T_HOLD)
+
+
 def _smoothmax(x, k: float = 30.0):
     import jax.numpy as jnp
     from jax.scipy.special import logsumexp
@@ -153,12 +174,15 @@ def surrogate_trial(params, technique: str, user, soft: bool = True):
         contact = jnp.stack([cr, cl])
         zbar = 0.5 * (p[0, 2] + p[1, 2])
         grasp = cr * cl * jax.nn.sigmoid((zbar - PLANK_CENTER[2] - LIFT_DZ) / T_Z)
-        return (st, qr, contact), (grasp, info["released"], jnp.mean(info["path_dev_m"]))
+        hold = _grip_hold(p[0], faces, i_right) * _grip_hold(p[1], faces, i_left)
+        return (st, qr, contact), (grasp, grasp * hold, info["released"],
+                                   jnp.mean(info["path_dev_m"]))
 
-    _, (g, rel, dev) = jax.lax.scan(body, (st0, q0, c0), (q_user, user.valid, user.lean, user.yaw))
+    _, (g, gh, rel, dev) = jax.lax.scan(body, (st0, q0, c0),
+                                        (q_user, user.valid, user.lean, user.yaw))
     in_g = user.gesture.astype(dtype)
     G = _smoothmax(g)
-    R = G * _smoothmax(rel * in_g) * (1.0 - _smoothmax(rel * (1.0 - in_g)))
+    R = _smoothmax(gh) * _smoothmax(rel * in_g) * (1.0 - _smoothmax(rel * (1.0 - in_g)))
     return G, R, 100.0 * jnp.mean(dev)
 
 

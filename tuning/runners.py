@@ -1,4 +1,7 @@
-"""Runners: the bridge from a study design to the MJX simulations of :mod:`jaxtele.sim`.
+"""Runners: the bridge from a study design to the simulations of :mod:`jaxtele.sim`.
+
+Both runners use the trial runners' ``backend="auto"``: C MuJoCo on a CPU-only JAX, MJX with an
+accelerator (README, "Two physics paths").
 
 A runner takes ``(seed, design, params, n_subjects, population_seed, batch_size, progress)`` and
 returns the per-trial outcome of :mod:`jaxtele.tuning.studies`.
@@ -61,7 +64,7 @@ def _dev_metrics(logs, qm, n_users, tries):
 
 
 def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None, progress=False):
-    """Avateering trials of ``design`` in the MJX plank scene (seed 1). See the module docstring."""
+    """Avateering trials of ``design`` in the plank scene (seed 1). See the module docstring."""
     import jax
     import jax.numpy as jnp
 

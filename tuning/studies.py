@@ -13,7 +13,8 @@ a laptop CPU and a 100 000-trial study on a GPU) and returning a JSON-ready ``di
   (Figs. 6–7: mean and 25th/75th percentiles), Kruskal–Wallis for the speed and the trigger effect
   on each measure, and Spearman correlations between the measures (Fig. 8 style).
 
-The trials themselves are simulated by a *runner* (by default the MJX scenes of ``jaxtele.sim``,
+The trials themselves are simulated by a *runner* (by default the scenes of ``jaxtele.sim``, in
+MJX or C MuJoCo,
 see :mod:`jaxtele.tuning.runners`); any callable with the runner signature can be passed instead,
 which is how the tests check the analysis against planted effects.
 
