@@ -89,7 +89,7 @@ def bench_fk(batches, bw, peak):
             c = pk.build_serial_chain_from_urdf(jt.urdf_path("lwr4").read_text(), "ee").to(device="cuda")
             th = torch.rand(b, 7, device="cuda") * 2 - 1
 
-            def run():
+            def run(c=c, th=th):
                 with torch.no_grad():
                     c.forward_kinematics(th, end_only=True).get_matrix()
                     c.jacobian(th)
@@ -124,7 +124,8 @@ def bench_ik(batches, bw, peak):
         q0 = jt.random_configurations(ch, k2, b)
         tgt = jax.vmap(lambda q: jt.fk(ch, q)[0])(qt)
         for early in (True, False):
-            f = jax.vmap(lambda q, p: dls_solve(ch, q, p, max_iters=100, tol=1e-3, early_exit=early))
+            f = jax.vmap(lambda q, p, early=early: dls_solve(ch, q, p, max_iters=100, tol=1e-3,
+                                                           early_exit=early))
             jf = jax.jit(f)
             res = _sync(jf(q0, tgt))
             t = _time(jf, q0, tgt, repeat=3)

@@ -50,7 +50,7 @@ def bench_jax_single_latency(repeat=2000):
     q = jnp.zeros(7, jnp.float32)
     jax.block_until_ready(f(ch, q))
     ts = []
-    for k in range(repeat):
+    for _ in range(repeat):
         t0 = time.perf_counter()
         jax.block_until_ready(f(ch, q))
         ts.append(time.perf_counter() - t0)

@@ -65,7 +65,7 @@ from jaxtele.arbitration import (  # noqa: E402
     technique_id,
 )
 from jaxtele.retarget import (  # noqa: E402  (the function retarget stays in jaxtele.retarget:
-    NITE_JOINTS,                # a top-level name would shadow the subpackage)
+    NITE_JOINTS,  # a top-level name would shadow the subpackage)
     mirror_right_to_left,
     pose_skeleton,
 )

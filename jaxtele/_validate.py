@@ -23,7 +23,7 @@ def check_shape(name: str, x, shape: Sequence[int | None]) -> None:
     and batched with ``jax.vmap``.
     """
     s = tuple(np.shape(x))
-    if len(s) != len(shape) or any(e is not None and e != a for e, a in zip(shape, s)):
+    if len(s) != len(shape) or any(e is not None and e != a for e, a in zip(shape, s, strict=True)):
         want = "(" + ", ".join("*" if e is None else str(e) for e in shape) + ")"
         raise ShapeError(f"{name}: expected shape {want}, got {s}")
 

@@ -490,7 +490,8 @@ def rollout_handover(trials: HandoverTrial, dmp_params=None,
     ``dmp_params``: a 3-D :class:`jaxtele.dmp.DMPParams` (default: :func:`default_handover_dmp`);
     its ``tau`` is replaced per trial by ``trials.tau``.
 
-    ``backend``: ``"mjx"`` (one ``jit(vmap(lax.scan))`` program with MJX physics, float32),
+    ``backend``: ``"mjx"`` (one ``jit(vmap(lax.scan))`` program with MJX physics, float32, the
+    batch sharded over every visible device),
     ``"c"`` (C MuJoCo, float64, all trials in lockstep with one batched float32 controller call
     per tick — :mod:`jaxtele.sim.handover_c`) or ``"auto"`` (default: ``"c"`` when
     ``jax.default_backend() == "cpu"``, else ``"mjx"``). Both run :func:`controller_tick` and
@@ -524,7 +525,11 @@ def rollout_handover(trials: HandoverTrial, dmp_params=None,
 
         logs = rollout_c(p, trials, layout, threads)
     else:
-        logs = _run_batch_tau(p, trials, layout)
+        # SPMD over every visible device (no-op on one; a batch that is not a multiple of the
+        # device count stays replicated): the jitted vmap follows the input sharding
+        from jaxtele.parallel import shard_batch
+
+        logs = _run_batch_tau(p, shard_batch(trials), layout)
     res = _measures_batch(logs, trials)
     return logs, res
 

@@ -179,8 +179,9 @@ def _agent_tick_batch(technique: str, params, st, base, log, inp):
 
 def _closed_loop_c(technique: str, params, qm, valid, lean, yaw, threads=None):
     """The agent in lockstep with C-MuJoCo physics (see :mod:`jaxtele.sim.plank_c`)."""
-    from jaxtele.arbitration import init_agent_state
     from jaxtele.sim.plank_c import closed_loop_c
+
+    from jaxtele.arbitration import init_agent_state
 
     B = qm.shape[0]
     q0 = np.broadcast_to(np.stack([np.asarray(P.POSE_REST, np.float32)] * 2), (B, 2, 3))

@@ -101,3 +101,35 @@ def test_plank_trials_sharded_equal_unsharded():
     assert [o["n_dev"] for o in outs] == [1, 8]
     assert outs[0]["outcome"] == outs[1]["outcome"]
     np.testing.assert_allclose(outs[0]["plank"], outs[1]["plank"], atol=1e-6)
+
+
+_HANDOVER_SCRIPT = textwrap.dedent("""
+    import json, jax, numpy as np
+    from jaxtele.sim import handover as H, partners as PT
+    ps = PT.sample_partners(jax.random.PRNGKey(0), 8)
+    one = lambda i: jax.tree.map(lambda x: x[i], ps)
+    trs = [PT.partner_trial(one(i), jax.random.PRNGKey(i), 1.0, 0, False, 60, H.DT_TICK)
+           for i in range(8)]
+    batch = jax.tree.map(lambda *x: np.stack(x), *trs)
+    logs, res = H.rollout_handover(batch, backend="mjx")
+    print(json.dumps({"n_dev": len(jax.devices()),
+                      "outcome": np.asarray(res.outcome).tolist(),
+                      "x": np.asarray(logs.x_rob)[:, -1].tolist()}))
+""")
+
+
+@pytest.mark.slow
+def test_handover_mjx_sharded_equal_unsharded():
+    """The MJX handover batch on 8 forced CPU devices gives the one-device results."""
+    outs = []
+    for n in (1, 8):
+        env = dict(os.environ)
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
+        env["JAX_PLATFORMS"] = "cpu"
+        res = subprocess.run([sys.executable, "-c", _HANDOVER_SCRIPT], env=env,
+                             capture_output=True, text=True, timeout=1800)
+        assert res.returncode == 0, res.stderr[-2000:]
+        outs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    assert [o["n_dev"] for o in outs] == [1, 8]
+    assert outs[0]["outcome"] == outs[1]["outcome"]
+    np.testing.assert_allclose(outs[0]["x"], outs[1]["x"], atol=1e-5)

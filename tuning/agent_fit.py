@@ -31,7 +31,10 @@ Why a surrogate. MJX contacts are not reverse-mode differentiable (the constrain
 * a **discreetness penalty**: the mean commanded-path deviation from the user's path
   (``info["path_dev_m"]``) in cm.
 
-Loss: ``L = -mean_users (G + w_R R) + λ · mean path_dev_cm`` (``w_R = 0.5``, ``λ = 0.02``), over a
+Loss: ``L = -mean_users (R + w_G G) + λ · mean path_dev_cm`` (``w_G = 0.5``, ``λ = 0.02``): the
+primary term is the whole task (grasp, carry, let go on the gesture), the grasp alone is a
+secondary shaping term (with the grasp as the primary term the fit traded transport success for
+grasps it could not keep: issue-7 notes), over a
 population of synthetic users (:func:`synthetic_users`: the *same* user and Kinect models as the
 MJX evaluation, :mod:`jaxtele.sim.users`, with another seed). The soft gates' temperatures are
 scaled by ``TEMP_SCALE = 0.1`` during the fit: at the agent's default temperatures the soft
@@ -70,7 +73,7 @@ PAD_HALF = (0.022, 0.025)  # pad half extents along the face (x) and vertical (z
 LIFT_DZ = 0.01
 T_CONTACT = 0.002
 T_Z = 0.003
-W_RELEASE = 0.5
+W_GRASP = 0.5
 LAMBDA_DEV = 0.02
 TEMP_SCALE = 0.1           # the soft gates' temperatures × this during the fit (see module doc)
 U_HOLD = 0.04              # m, grip-hold model: pads within this of the plank centre along it
@@ -208,7 +211,7 @@ def surrogate_objective(base, technique, q_users):
     def obj(z):
         p = scale_temperatures(_to_params(base, z), TEMP_SCALE)
         G, R, dev = jax.vmap(lambda u: surrogate_trial(p, technique, u))(q_users)
-        loss = -jnp.mean(G + W_RELEASE * R) + LAMBDA_DEV * jnp.mean(dev)
+        loss = -jnp.mean(R + W_GRASP * G) + LAMBDA_DEV * jnp.mean(dev)
         return loss, (G, R, dev)
 
     return obj

@@ -14,9 +14,8 @@ a laptop CPU and a 100 000-trial study on a GPU) and returning a JSON-ready ``di
   on each measure, and Spearman correlations between the measures (Fig. 8 style).
 
 The trials themselves are simulated by a *runner* (by default the scenes of ``jaxtele.sim``, in
-MJX or C MuJoCo,
-see :mod:`jaxtele.tuning.runners`); any callable with the runner signature can be passed instead,
-which is how the tests check the analysis against planted effects.
+MJX or C MuJoCo, see :mod:`jaxtele.tuning.runners`); any callable with the runner signature can
+be passed instead, which is how the tests check the analysis against planted effects.
 
 Release rate. Seed 1 notes that the let-go success "is dependent upon the prior task of
 successfully lifting the plank": ``release_rate`` is the fraction of *grasped* trials that ended

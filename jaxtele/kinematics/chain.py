@@ -95,7 +95,7 @@ class Chain:
         lines = [f"chain {self.name} -> site {self.site_name!r}, {self.n} joints"]
         lo, hi = np.asarray(self.lower), np.asarray(self.upper)
         vl, el = np.asarray(self.vel_limit), np.asarray(self.effort_limit)
-        for i, (jn, jt) in enumerate(zip(self.joint_names, self.joint_types)):
+        for i, (jn, jt) in enumerate(zip(self.joint_names, self.joint_types, strict=True)):
             lines.append(f"  {i}: {jn:<16s} {jt:<6s} [{lo[i]:+.3f}, {hi[i]:+.3f}]"
                          f"  vmax={vl[i]:.3f}  effort={el[i]:.1f}")
         return "\n".join(lines)
