@@ -66,7 +66,8 @@ def test_handover_design_matches_seed_tables():
 PLANTED_GRASP = {"FREE": 0.3, "NO_DOF": 0.85, "NO_DOF_JIT": 0.8, "ONE_DOF": 0.82, "TWO_DOF": 0.78}
 
 
-def fake_plank_runner(seed, design, agent_params, n_users, user_seed, batch_size, progress):
+def fake_plank_runner(seed, design, agent_params, n_users, user_seed, batch_size, progress,
+                      backend="auto"):
     rng = np.random.default_rng(seed)
     skill = rng.normal(0.0, 0.08, size=n_users)
     p = np.array([PLANTED_GRASP[n] for n in design.techniques])[design.technique] + skill[design.user]
@@ -78,7 +79,8 @@ def fake_plank_runner(seed, design, agent_params, n_users, user_seed, batch_size
                                      {"path_dev_m": dev})
 
 
-def fake_handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_size, progress):
+def fake_handover_runner(seed, design, dmp_params, n_partners, partner_seed, batch_size, progress,
+                         backend="auto"):
     rng = np.random.default_rng(seed)
     p_fail = np.where(design.speed == 0, 0.2, 0.03)
     p_fail = np.where(design.kind == 2, 0.08, p_fail)

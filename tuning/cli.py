@@ -4,6 +4,7 @@
 
     jaxtele evaluate --study avateering [--users 15 --tries 5 --seed 0] --json OUT [--plot PNG]
     jaxtele evaluate --study handover   [--users 7 --seed 0 --backend auto|c|mjx] --json OUT [--plot PNG]
+    (--backend applies to both studies: C MuJoCo on a CPU-only JAX, MJX with an accelerator)
     jaxtele fit dmp   [--demos 24 --steps 300 --seed 0] --out DIR [--config-out tuned.json]
     jaxtele fit gate  [--demos 24 --steps 200 --seed 0] --out DIR [--config-out tuned.json]
     jaxtele fit agent --technique NO_DOF [--users 16 --steps 150 --seed 0] --out DIR
@@ -49,7 +50,8 @@ def _cmd_evaluate(args) -> int:
     if args.study == "avateering":
         res = avateering_study(args.users or 15, args.tries or 5, args.seed,
                                agent_params=configs.agent_params(cfg),
-                               batch_size=args.batch_size, progress=not args.quiet)
+                               batch_size=args.batch_size, progress=not args.quiet,
+                               backend=args.backend)
         table = report.avateering_table(res)
     else:
         res = handover_study(args.users or 7, args.seed, dmp_params=configs.dmp_params(cfg),

@@ -63,7 +63,8 @@ def _dev_metrics(logs, qm, n_users, tries):
             "override_frac": sh((d > 0.02).mean(-1))}
 
 
-def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None, progress=False):
+def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None, progress=False,
+                 backend="auto"):
     """Avateering trials of ``design`` in the plank scene (seed 1). See the module docstring."""
     import jax
     import jax.numpy as jnp
@@ -96,7 +97,8 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
             ub = jax.tree_util.tree_map(lambda x, a=a, b=b: x[a:b], users)
             kb = jax.random.fold_in(kj, a)
             res = trials_mod.run_plank_trials(kb, name, agent_params, ub, tries,
-                                              duration=PLANK_DURATION_S, return_logs=True)
+                                              duration=PLANK_DURATION_S, return_logs=True,
+                                              backend=backend)
             # the user's commanded angles of the same trials (same keys as run_plank_trials)
             B = (b - a) * tries
             rep = jax.tree_util.tree_map(lambda x: jnp.repeat(jnp.asarray(x, jnp.float32), tries, 0), ub)

@@ -211,7 +211,7 @@ def analyse_avateering(design: AvateeringDesign, out: AvateeringOutcome, n_users
 def avateering_study(n_users: int = 15, tries: int = 5, seed: int = 0, *, agent_params=None,
                      runner: AvateeringRunner | None = None, techniques: tuple = TECHNIQUE_NAMES,
                      user_seed: int | None = None, batch_size: int | None = None,
-                     progress: bool = False) -> dict:
+                     progress: bool = False, backend: str | None = None) -> dict:
     """Run the seed-1 avateering study and analyse it.
 
     Args:
@@ -222,12 +222,22 @@ def avateering_study(n_users: int = 15, tries: int = 5, seed: int = 0, *, agent_
         -> :class:`AvateeringOutcome`; ``None`` = :func:`jaxtele.tuning.runners.plank_runner`.
       user_seed: seed of the user population (default ``seed``): a held-out evaluation uses a
         different one than the fit.
+      backend: physics backend of the default runner (``"auto"`` | ``"c"`` | ``"mjx"``; ``None`` =
+        ``"auto"``); checked before anything runs; recorded in ``timing.backend``.
 
     Returns the JSON-ready dict documented in the README (``study``, ``techniques``, ``tests``,
     ``design``, ``timing``...).
     """
+    if backend is not None or runner is None:
+        from jaxtele.sim.trials import resolve_backend
+
+        backend = resolve_backend("auto" if backend is None else backend)
     if runner is None:
-        from jaxtele.tuning.runners import plank_runner as runner
+        import functools
+
+        from jaxtele.tuning.runners import plank_runner
+
+        runner = functools.partial(plank_runner, backend=backend)
     design = avateering_design(n_users, tries, seed=seed, techniques=techniques)
     t0 = time.perf_counter()
     out = runner(seed, design, agent_params, n_users, seed if user_seed is None else user_seed,
@@ -239,6 +249,8 @@ def avateering_study(n_users: int = 15, tries: int = 5, seed: int = 0, *, agent_
                      "seed": seed, "user_seed": seed if user_seed is None else user_seed,
                      "order": "per user: `tries` distinct random permutations of the techniques"}
     res["timing"] = {"seconds": wall, "trials_per_s": design.n / wall if wall > 0 else float("nan")}
+    if backend is not None:
+        res["timing"]["backend"] = backend
     return res
 
 
