@@ -60,7 +60,7 @@ from typing import NamedTuple
 import numpy as np
 from jaxtele.tuning.fit import FitResult, optimize
 
-from jaxtele.errors import UnknownNameError
+from jaxtele.errors import RangeError, UnknownNameError
 
 FIT_FIELDS = ("radius_m", "plane_margin_y_m", "plane_margin_z_m", "front_margin_m",
               "goal_inset_m", "field_base_m_s", "field_growth_1_s", "dot_threshold", "alpha_rad",
@@ -217,10 +217,22 @@ def surrogate_objective(base, technique, q_users):
     return obj
 
 
+# Restarts of the gradient fit (overrides of the initial parameters). The goal inset only acts
+# through a clamp of the goal point to the face (jaxtele.arbitration.geometry): wherever no goal is
+# clamped the loss is flat in it, so one start cannot move it; the fit runs one gradient descent
+# per start and keeps the lowest training loss (measured: the surrogate's task success rises
+# from 1 to 2 cm of inset for ONE_DOF, then falls, while its grasp term falls).
+DEFAULT_STARTS = ({}, {"goal_inset_m": 0.02}, {"goal_inset_m": 0.03})
+
+
 def fit_agent(technique: str = "NO_DOF", *, n_users: int = 16, tries: int = 1, steps: int = 150,
               lr: float = 0.03, seed: int = 0, progress: bool = True, checkpoint_dir=None,
-              init=None) -> AgentFit:
+              init=None, starts=DEFAULT_STARTS) -> AgentFit:
     """Fit the activation parameters of ``technique`` on the surrogate (see the module docstring).
+
+    ``starts``: initial-value overrides ``{field: value}`` (fields of :data:`FIT_FIELDS`), one
+    gradient descent of ``steps`` steps per start; the start with the lowest final training loss
+    wins (``summary["starts"]`` lists them all).
 
     Returns the best parameters and a summary with the surrogate's soft grasp / release success
     and path deviation before and after, on the training users and on held-out surrogate users.
@@ -240,14 +252,37 @@ def fit_agent(technique: str = "NO_DOF", *, n_users: int = 16, tries: int = 1, s
     obj = surrogate_objective(base, technique, users)
     obj_ho = jax.jit(surrogate_objective(base, technique, held))
     z0 = {k: jnp.zeros((), base.radius_m.dtype) for k in FIT_FIELDS}
+    starts = tuple(starts) or ({},)
+    for st_ in starts:
+        bad = set(st_) - set(FIT_FIELDS)
+        if bad:
+            raise UnknownNameError(f"starts: not fitted field(s) {sorted(bad)}; fitted: {FIT_FIELDS}")
+        for k, v in st_.items():
+            if not (np.isfinite(v) and v > 0):
+                raise RangeError(f"starts: {k} must be a positive number, got {v}")
 
     def project(z):
         return {k: jnp.clip(v, -1.5, 1.5) for k, v in z.items()}
 
-    res = optimize(lambda z, key: obj(z)[0], z0, steps=steps, optimizer=optax.adam(lr), seed=seed,
-                   project=project, progress=progress, desc=f"fit agent {technique}",
-                   checkpoint_dir=checkpoint_dir,
-                   checkpoint_every=max(steps // 4, 1) if checkpoint_dir else 0)
+    def loss_fn(z, key):
+        return obj(z)[0]
+
+    runs = []
+    for i, st_ in enumerate(starts):
+        zi = dict(z0)
+        for k, v in st_.items():
+            zi[k] = jnp.clip(jnp.log(jnp.asarray(v, base.radius_m.dtype) / getattr(base, k)), -1.5, 1.5)
+        ck = None
+        if checkpoint_dir is not None:
+            from pathlib import Path
+
+            ck = Path(checkpoint_dir) if len(starts) == 1 else Path(checkpoint_dir) / f"start_{i}"
+        r = optimize(loss_fn, zi, steps=steps, optimizer=optax.adam(lr), seed=seed,
+                     project=project, progress=progress,
+                     desc=f"fit agent {technique} [{i + 1}/{len(starts)}]", checkpoint_dir=ck,
+                     checkpoint_every=max(steps // 4, 1) if ck is not None else 0)
+        runs.append((float(r.best_loss), i, r))
+    best_loss, best_i, res = min(runs, key=lambda t: t[0])
     zb = jax.tree_util.tree_map(jnp.asarray, res.best_params)
     fitted = _to_params(base, zb)
 
@@ -261,6 +296,9 @@ def fit_agent(technique: str = "NO_DOF", *, n_users: int = 16, tries: int = 1, s
         "technique": technique, "n_users": n_users, "steps": steps,
         "train_initial": stats(z0, obj_tr), "train_fitted": stats(zb, obj_tr),
         "holdout_surrogate_initial": stats(z0, obj_ho), "holdout_surrogate_fitted": stats(zb, obj_ho),
+        "starts": [{"init": {k: float(v) for k, v in starts[i].items()}, "best_loss": lo,
+                    "loss_initial": float(r.losses[0])} for lo, i, r in runs],
+        "best_start": best_i,
         "params_initial": {k: float(getattr(base, k)) for k in FIT_FIELDS},
         "params_fitted": {k: float(getattr(fitted, k)) for k in FIT_FIELDS},
     }
@@ -274,7 +312,8 @@ def evaluate_holdout(technique: str, fitted, default, *, n_users: int = 15, trie
 
     Runs the avateering study restricted to ``technique`` (plus ``FREE`` with ``with_free``) on
     the same users and noise streams for both parameter sets; returns the grasp/release rates of
-    both and the paired t-test of the per-user grasp rates.
+    both, and paired t-tests (fitted vs default, over users) of the per-user grasp rates
+    (``paired_t``) and task-success rates (grasped, carried and let go: ``paired_t_success``).
     """
     from jaxtele.tuning import stats as st
     from jaxtele.tuning.studies import avateering_study
@@ -294,12 +333,15 @@ def evaluate_holdout(technique: str, fitted, default, *, n_users: int = 15, trie
                      "metrics": {k: v["mean"] for k, v in t["metrics"].items()},
                      "trials_per_s": r["timing"]["trials_per_s"]}
         tabs[name] = np.asarray(r["per_user"]["grasp_rate"], dtype=np.float64)[:, j]
+        tabs[name + "_success"] = np.asarray(r["per_user"]["success_rate"], dtype=np.float64)[:, j]
     out["grasp_gain"] = out["fitted"]["grasp_rate"] - out["default"]["grasp_rate"]
-    a, b = tabs["fitted"], tabs["default"]
-    ok = np.isfinite(a) & np.isfinite(b)
-    if ok.sum() >= 3 and np.any(a[ok] != b[ok]):
-        tt = st.paired_ttest(a[ok], b[ok])
-        out["paired_t"] = {"t": tt.t, "df": tt.df, "p": tt.p}
+    out["success_gain"] = out["fitted"]["release_rate_all"] - out["default"]["release_rate_all"]
+    for key, sfx in (("paired_t", ""), ("paired_t_success", "_success")):
+        a, b = tabs["fitted" + sfx], tabs["default" + sfx]
+        ok = np.isfinite(a) & np.isfinite(b)
+        if ok.sum() >= 3 and np.any(a[ok] != b[ok]):
+            tt = st.paired_ttest(a[ok], b[ok])
+            out[key] = {"t": tt.t, "df": tt.df, "p": tt.p}
     out["held_out_user_seed"] = 1_000_000 + seed
     return out
 

@@ -205,7 +205,8 @@ def analyse_avateering(design: AvateeringDesign, out: AvateeringOutcome, n_users
         res["agent_beats_free_holm"] = sig
     top = {k: res.pop(k) for k in ("grasp_ratio_vs_free", "agent_beats_free_holm") if k in res}
     return {"techniques": techniques, "tests": res, **top,
-            "per_user": {"grasp_rate": g_tab.tolist(), "release_rate": r_tab.tolist()}}
+            "per_user": {"grasp_rate": g_tab.tolist(), "release_rate": r_tab.tolist(),
+                         "success_rate": ra_tab.tolist()}}
 
 
 def avateering_study(n_users: int = 15, tries: int = 5, seed: int = 0, *, agent_params=None,
