@@ -36,14 +36,14 @@ def _bench(fn, repeats):
     return max(first - best, 0.0), best
 
 
-def bench_plank(batches, seconds, repeats):
+def bench_plank(batches, seconds, repeats, paths=("mjx", "c_batch", "c_agent")):
     from jaxtele.sim import plank as P
 
     q0, cmds = P.scripted_commands("perfect", max(seconds, 0.5))
     T = int(round(seconds / P.plank_scene().dt_tick))
     cmds = cmds[:T]
     rows = []
-    for B in batches:
+    for B in batches if "mjx" in paths else ():
         qb = np.broadcast_to(q0, (B, 2, 3)).copy()
         cb = np.broadcast_to(cmds, (B,) + cmds.shape).copy()
         qb_j, cb_j = jnp.asarray(qb, jnp.float32), jnp.asarray(cb, jnp.float32)
@@ -56,7 +56,7 @@ def bench_plank(batches, seconds, repeats):
     # C MuJoCo lockstep batch (jaxtele.sim.plank_c): the same open-loop commands, float64
     from jaxtele.sim.plank_c import default_threads, rollout_commands_batch_c
 
-    for B in batches:
+    for B in batches if "c_batch" in paths else ():
         qb = np.broadcast_to(q0, (B, 2, 3)).copy()
         cb = np.broadcast_to(cmds, (B,) + cmds.shape).copy()
         th = default_threads()
@@ -70,7 +70,7 @@ def bench_plank(batches, seconds, repeats):
     from jaxtele.sim import trials as TR
     from jaxtele.sim import users as U
 
-    for B in batches:
+    for B in batches if "c_agent" in paths else ():
         us = U.sample_users(jax.random.PRNGKey(0), B, "mixed")
         fn = lambda us=us: TR.run_plank_trials(jax.random.PRNGKey(1), "NO_DOF", None, us, 1,
                                                duration=max(seconds, 0.5), sensor=False,
@@ -80,8 +80,8 @@ def bench_plank(batches, seconds, repeats):
                          run_s=run_s, trial_s_per_wall_s=B * seconds / run_s,
                          steps_per_s=B * T * P.SUBSTEPS / run_s))
         print(_fmt(rows[-1]), flush=True)
-    # C MuJoCo peer: the same trial, one process, float64 (warm-up call first: classification jit)
-    P.rollout_commands_c(q0, cmds[:2])
+    # C MuJoCo peer: the same trial, one process, float64, per-step Python loop (warm-up first)
+    P.rollout_commands_c(q0, cmds)   # same shape as the timed call (classification jit)
     run_c = np.inf
     for _ in range(max(repeats, 1)):
         t0 = time.perf_counter()
@@ -144,13 +144,15 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--scenes", default="plank,handover")
     ap.add_argument("--handover-paths", default="mjx,c", help="handover paths: mjx and/or c")
+    ap.add_argument("--plank-paths", default="mjx,c_batch,c_agent",
+                    help="plank paths: mjx, c_batch (open loop), c_agent (NO_DOF in the loop)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     batches = [int(b) for b in a.batches.split(",") if b]
     rows = []
     scenes = a.scenes.split(",")
     if "plank" in scenes:
-        rows += bench_plank(batches, a.seconds, a.repeats)
+        rows += bench_plank(batches, a.seconds, a.repeats, tuple(a.plank_paths.split(",")))
     if "handover" in scenes:
         rows += bench_handover(batches, a.seconds, a.repeats, tuple(a.handover_paths.split(",")))
     dev = jax.devices()[0]

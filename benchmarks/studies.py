@@ -1,4 +1,4 @@
-"""Monte Carlo study throughput: jaxtele's batched MJX studies vs serial C MuJoCo trials.
+"""Monte Carlo study throughput: jaxtele's batched studies (C-MuJoCo lockstep or MJX) vs serial C MuJoCo.
 
 Measures, in one process:
 
@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=None)
     ap.add_argument("--repeat", type=int, default=1, help="timed repetitions (best is kept)")
     ap.add_argument("--peer-trials", type=int, default=3)
+    ap.add_argument("--backend", default="auto", choices=("auto", "c", "mjx"),
+                    help="physics of the studies (auto: C MuJoCo on a CPU-only JAX, else MJX)")
     ap.add_argument("--skip-handover", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "studies.json"))
     a = ap.parse_args(argv)
@@ -60,22 +62,30 @@ def main(argv=None) -> int:
 
     ap_ = configs.agent_params(cfg)
     r, first, best = timed(lambda: avateering_study(a.users, a.tries, 0, agent_params=ap_,
-                                                    batch_size=a.batch_size))
+                                                    batch_size=a.batch_size, backend=a.backend))
     n = r["n"]
+    be = r["timing"].get("backend", a.backend)
     res["avateering"] = {"trials": n, "first_call_s": first, "steady_s": best,
-                         "trials_per_s": n / best,
-                         "grasp_rate": {k: v["grasp_rate"] for k, v in r["techniques"].items()}}
-    rows.append(("avateering study (MJX, batched)", n, first, best, n / best))
+                         "trials_per_s": n / best, "backend": be,
+                         "grasp_rate": {k: v["grasp_rate"] for k, v in r["techniques"].items()},
+                         "release_rate": {k: v["release_rate"] for k, v in r["techniques"].items()},
+                         "success_rate": {k: v["release_rate_all"]
+                                          for k, v in r["techniques"].items()},
+                         "agent_beats_free_holm": r.get("agent_beats_free_holm")}
+    rows.append((f"avateering study ({be}, batched)", n, first, best, n / best))
 
     if not a.skip_handover:
         kw = {} if a.full_handover else dict(n_base=1, speed_reps=1, verbal_reps=1)
         dp = configs.dmp_params(cfg)
         r, first, best = timed(lambda: handover_study(a.partners, 0, dmp_params=dp,
-                                                      batch_size=a.batch_size, **kw))
+                                                      batch_size=a.batch_size, backend=a.backend,
+                                                      **kw))
         n = r["n"]
+        be = r["timing"].get("backend", a.backend)
         res["handover"] = {"trials": n, "first_call_s": first, "steady_s": best,
-                           "trials_per_s": n / best, "success_rate": r["success_rate"]}
-        rows.append(("handover study (MJX, batched)", n, first, best, n / best))
+                           "trials_per_s": n / best, "success_rate": r["success_rate"],
+                           "backend": be}
+        rows.append((f"handover study ({be}, batched)", n, first, best, n / best))
 
     from jaxtele.sim import plank
 

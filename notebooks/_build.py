@@ -99,18 +99,21 @@ NB02 = [
 MJX contacts are not reverse-mode differentiable (the constraint solver's while-loop), so the
 agent thresholds are fitted on the documented surrogate of :mod:`jaxtele.tuning.agent_fit`
 (kinematic arm + soft agent + soft grasp-success model, built from the same kernels), and the
-result is checked by the *hard* MJX evaluation on held-out synthetic users.""",
+result is checked by the *hard* simulation (C MuJoCo on a CPU, MJX on an accelerator) on
+held-out synthetic users. The shipped tuned config is this fit at full size (ONE_DOF, 32 users,
+60 steps per start, 3 starts over the goal inset).""",
     SETUP,
     """from jaxtele.tuning import agent_fit, plots
 from jaxtele.arbitration import default_agent_params
-technique = "NO_DOF"
-fit = agent_fit.fit_agent(technique, n_users=16 if FULL else 4, steps=150 if FULL else 10,
-                          seed=0, checkpoint_dir=OUT / "fit_agent")
+technique = "ONE_DOF"
+fit = agent_fit.fit_agent(technique, n_users=32 if FULL else 4, steps=60 if FULL else 10, seed=0,
+                          checkpoint_dir=OUT / "fit_agent",
+                          **({} if FULL else dict(starts=({}, {"goal_inset_m": 0.03}))))
 print(json.dumps(fit.summary, indent=1))
 plots.plot_losses(fit.fit.losses, OUT / "fit_agent_loss.png", "fit agent (surrogate)")""",
-    """md:## Held-out users, hard MJX evaluation: fitted vs hand-set defaults""",
+    """md:## Held-out users, hard evaluation: fitted vs hand-set defaults""",
     """ev = agent_fit.evaluate_holdout(technique, fit.params, default_agent_params(),
-                                n_users=15 if FULL else 2, tries=5 if FULL else 1, seed=1)
+                                n_users=40 if FULL else 2, tries=5 if FULL else 1, seed=1)
 print(json.dumps(ev, indent=1))""",
 ]
 
@@ -118,7 +121,8 @@ NB03 = [
     """md:# 03 — Monte Carlo studies: avateering (seed 1) and handover (seed 2)
 
 The seeds' designs — 15 users × 5 tries × 5 techniques in randomised unique orders; 7 partners ×
-3 postures × (5 base + 5 speeds × 3 + verbal × 5) — simulated in MJX and analysed as in the
+3 postures × (5 base + 5 speeds × 3 + verbal × 5) — simulated (C MuJoCo on a CPU, MJX on an
+accelerator: `backend="auto"`) and analysed as in the
 papers (RM-ANOVA + Holm-corrected paired t-tests; success tables, Kruskal–Wallis, Spearman).""",
     SETUP,
     """from jaxtele.tuning import avateering_study, handover_study, plots, report, configs
