@@ -1,8 +1,8 @@
 """The walk-through notebooks run top to bottom at the small size (``JAXTELE_NB_SIZE=small``).
 
-01 (DMP/gate fits) and 04 (export + run) run in the default suite. 02 (agent fit + hard MJX
-hold-out) and 03 (MJX Monte Carlo) compile MJX closed loops, which takes minutes per technique
-on a 2-core CPU, so their small runs are marked ``slow`` (``pytest -m slow``). Full size:
+01 (DMP/gate fits), 03 (Monte Carlo studies, ~80 s on the C-MuJoCo path) and 04 (export + run)
+run in the default suite. 02 (agent fit with restarts + hard hold-out, ~2.5 min on a 2-core CPU)
+is marked ``slow`` (``pytest -m slow``). Full size:
 ``JAXTELE_NB_SIZE=full pytest -m slow tests/test_notebooks.py``.
 """
 
@@ -15,8 +15,8 @@ import pytest
 
 NB_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = ["01_fit_dmp", "02_fit_agent", "03_monte_carlo", "04_export_and_run"]
-FAST = ["01_fit_dmp", "04_export_and_run"]
-MJX = ["02_fit_agent", "03_monte_carlo"]
+FAST = ["01_fit_dmp", "03_monte_carlo", "04_export_and_run"]
+MJX = ["02_fit_agent"]
 
 
 def _run(name: str, tmp_path: Path, size: str) -> None:
