@@ -374,7 +374,8 @@ def test_demo_main_job_runs_both_studies_small(tmp_path, capsys):
     print, every plot and JSON is written and the JSON has the documented keys."""
     from jaxtele.demo import run_demo
 
-    r = run_demo(tmp_path / "demo", users=2, tries=1, partners=1, seed=0, progress=False)
+    r = run_demo(tmp_path / "demo", users=2, tries=1, partners=1, seed=0, progress=False,
+                 quick_handover=True)
     out = capsys.readouterr().out
     assert "Avateering study" in out and "FREE" in out and "TWO_DOF" in out
     assert r["handover"] is not None and "handover" in out.lower()
