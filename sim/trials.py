@@ -248,6 +248,8 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
     tid = technique_id(technique)
     name = TECHNIQUES[tid]
     backend = resolve_backend(backend)
+    if threads is not None and (int(threads) != threads or threads < 1):
+        raise RangeError(f"threads must be an integer >= 1, got {threads}")
     n_users = validate_users(users)
     tries, duration = _check_common(key, tries, duration)
     params = default_agent_params(jnp.float32) if agent_params is None else agent_params
