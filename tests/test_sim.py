@@ -399,7 +399,6 @@ def test_agent_in_the_loop_c_backend_rescues_a_too_open_user():
 
 
 def test_backend_names_are_checked():
-
     users = _batch(_user())
     with pytest.raises(UnknownNameError, match="backend"):
         TR.run_plank_trials(jax.random.PRNGKey(0), "FREE", None, users, 1, backend="gpu")
