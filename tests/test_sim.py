@@ -4,8 +4,9 @@ References used: C MuJoCo (float64) for the MJX physics and the composed scenes,
 module's chain built from the *shipped* darwin.xml (not the scene), closed forms (minimum-jerk peak
 speed, Holt filter steady states, whole-frame latency), binomial bounds, hand-built trajectories.
 
-Default run: one MJX compile (plank batch of 4, shared by the scripted, agreement, no-retrace and
-FREE-user tests); the MJX handover batch and the full Kinect/agent studies are ``slow``.
+Default run: one MJX compile (plank batch of 4, shared by the scripted, agreement and no-retrace
+tests); the runners' default backend on a CPU is C MuJoCo, so the full Kinect → retarget → agent
+plank pipeline and the handover grid run by default; the MJX handover batch is ``slow``.
 """
 
 from __future__ import annotations
@@ -499,10 +500,9 @@ def test_public_names_import():
     assert sim.SPEED_FACTORS[4] == pytest.approx(0.25)
 
 
-# ----------------------------------------------------------------------------- slow: full studies
+# ------------------------------------------- full pipelines (C-MuJoCo backend: about 1 min in all)
 
 
-@pytest.mark.slow
 def test_full_pipeline_kinect_agent_vs_free():
     """Novices through the Kinect model: the agent (NO_DOF) grasps at least as often as FREE."""
     users = U.sample_users(jax.random.PRNGKey(11), 4, "novice")
@@ -513,7 +513,6 @@ def test_full_pipeline_kinect_agent_vs_free():
     assert ra["grasp_rate"] >= rf["grasp_rate"]
 
 
-@pytest.mark.slow
 def test_expert_vs_novice_free_with_kinect():
     ex = U.sample_users(jax.random.PRNGKey(21), 8, "expert")
     nv = U.sample_users(jax.random.PRNGKey(22), 8, "novice")
@@ -522,7 +521,6 @@ def test_expert_vs_novice_free_with_kinect():
     assert re_["success_rate"] >= rn["success_rate"]
 
 
-@pytest.mark.slow
 def test_handover_grid_speeds_and_verbal():
     partners = PT.sample_partners(jax.random.PRNGKey(31), 2)
     res = TR.run_handover_trials(jax.random.PRNGKey(32), None, partners, speeds=(1, 3, 5),
