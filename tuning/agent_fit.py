@@ -23,8 +23,8 @@ Why a surrogate. MJX contacts are not reverse-mode differentiable (the constrain
   ``T_HOLD = 5 mm``. Calibrated on the C-MuJoCo plank trials (NO_DOF, 15 held-out users × 5
   tries, default parameters): 17 of the 31 drops during transport had the pads more than 4 cm
   from the plank's centre along it (the plank pivots out of an end grip), against 3 of the 29
-  successes. The other drops (pads gripping the plank with their lower edge after an elbow-up
-  IK solution) are not modelled;
+  successes. The other drops (the grasp locked on first contact with the pads 3-5 cm below the
+  plank's centre, gripping it with their upper edges) are not modelled;
 * a **soft release-success model**: the lock is released during the user's release gesture and
   not before, after a grasp that holds:
   ``R = smoothmax_k(g_k H_k) · smoothmax_{k∈gesture} rel_k · (1 - smoothmax_{k∉gesture} rel_k)``;
