@@ -21,6 +21,7 @@ from jaxtele.sim.handover import (
     default_handover_dmp,
     handover_measures,
     rollout_handover,
+    scripted_trial,
 )
 from jaxtele.sim.partners import (
     POSTURES,
@@ -72,5 +73,5 @@ __all__ = [
     "holt_step", "kinect_observe", "observe_user", "partner_trial", "plank_model", "plank_rates",
     "plank_scene", "rollout_commands", "rollout_commands_c", "rollout_handover",
     "run_handover_trials", "run_plank_trials", "sample_partners", "sample_users",
-    "scripted_commands", "sensor_params", "user_intent", "validate_users",
+    "scripted_commands", "scripted_trial", "sensor_params", "user_intent", "validate_users",
 ]

@@ -547,6 +547,22 @@ def _run_batch_tau(p, trials: HandoverTrial, layout: HandoverLayout = HANDOVER_L
         return jax.vmap(one)(trials)
 
 
+def scripted_trial(direction, tau, t_trigger, T: int = 400, t0: float = 0.3,
+                   reach_s: float = 0.9, start=(1.05, 0.15, 0.05),
+                   end=(0.62, -0.10, 0.25)) -> HandoverTrial:
+    """A hand-built trial: the hand makes one minimum-jerk reach from ``start`` (outside the
+    operating space) to ``end`` (inside), starting at ``t0`` and lasting ``reach_s``; no tracking
+    noise. ``tau`` is the DMP time constant (s), ``t_trigger`` the robot's start time (s).
+    NumPy leaves (stack several with ``jax.tree.map(np.stack, ...)``)."""
+    t = np.arange(int(T)) * DT_TICK
+    u = np.clip((t - t0) / reach_s, 0, 1)
+    b = 10 * u**3 - 15 * u**4 + 6 * u**5
+    hand = np.asarray(start)[None] + (np.asarray(end) - np.asarray(start))[None] * b[:, None]
+    return HandoverTrial(hand=hand.astype(np.float32), goal_noise=np.zeros((int(T), 3), np.float32),
+                         t_trigger=np.float32(t_trigger), tau=np.float32(tau),
+                         direction=np.int32(direction), t_human_end=np.float32(t0 + reach_s))
+
+
 def default_handover_dmp():
     """3-D handover DMP with the DMP module's defaults (nominal 1 s reach, gate at mid-reach)."""
     from jaxtele.dmp import handover as hdmp

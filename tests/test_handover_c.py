@@ -22,17 +22,7 @@ from jaxtele.sim import trials as TR
 
 from jaxtele.errors import NonFiniteError, RangeError, ShapeError, UnknownNameError
 
-
-def _trial(direction, tau, t_trigger, T=400, t0=0.3, Th=0.9, start=(1.05, 0.15, 0.05),
-           end=(0.62, -0.10, 0.25)):
-    """Min-jerk reach from ``start`` (outside the operating space) to ``end`` (inside)."""
-    t = np.arange(T) * H.DT_TICK
-    u = np.clip((t - t0) / Th, 0, 1)
-    b = 10 * u**3 - 15 * u**4 + 6 * u**5
-    hand = np.asarray(start)[None] + (np.asarray(end) - np.asarray(start))[None] * b[:, None]
-    return H.HandoverTrial(hand=hand.astype(np.float32), goal_noise=np.zeros((T, 3), np.float32),
-                           t_trigger=np.float32(t_trigger), tau=np.float32(tau),
-                           direction=np.int32(direction), t_human_end=np.float32(t0 + Th))
+_trial = H.scripted_trial   # min-jerk reach from outside the operating space to inside
 
 
 def _stack(trials):

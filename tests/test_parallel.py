@@ -74,6 +74,17 @@ def test_single_device_sharded_map_matches_vmap():
     assert bool(jnp.allclose(a, b, atol=1e-6))
 
 
+def _run_on_cpu_devices(script: str, n: int) -> dict:
+    """Run ``script`` in a fresh process on ``n`` forced CPU devices; its last stdout line (JSON)."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
+    env["JAX_PLATFORMS"] = "cpu"
+    res = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                         timeout=1800)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
 _PLANK_SCRIPT = textwrap.dedent("""
     import json, jax, numpy as np
     from jaxtele.sim import users as U, trials as T
@@ -89,15 +100,7 @@ _PLANK_SCRIPT = textwrap.dedent("""
 @pytest.mark.slow
 def test_plank_trials_sharded_equal_unsharded():
     """The MJX plank runner on 8 forced CPU devices gives the one-device results (same seed)."""
-    outs = []
-    for n in (1, 8):
-        env = dict(os.environ)
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
-        env["JAX_PLATFORMS"] = "cpu"
-        res = subprocess.run([sys.executable, "-c", _PLANK_SCRIPT], env=env, capture_output=True,
-                             text=True, timeout=1800)
-        assert res.returncode == 0, res.stderr[-2000:]
-        outs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    outs = [_run_on_cpu_devices(_PLANK_SCRIPT, n) for n in (1, 8)]
     assert [o["n_dev"] for o in outs] == [1, 8]
     assert outs[0]["outcome"] == outs[1]["outcome"]
     np.testing.assert_allclose(outs[0]["plank"], outs[1]["plank"], atol=1e-6)
@@ -121,15 +124,7 @@ _HANDOVER_SCRIPT = textwrap.dedent("""
 @pytest.mark.slow
 def test_handover_mjx_sharded_equal_unsharded():
     """The MJX handover batch on 8 forced CPU devices gives the one-device results."""
-    outs = []
-    for n in (1, 8):
-        env = dict(os.environ)
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n}"
-        env["JAX_PLATFORMS"] = "cpu"
-        res = subprocess.run([sys.executable, "-c", _HANDOVER_SCRIPT], env=env,
-                             capture_output=True, text=True, timeout=1800)
-        assert res.returncode == 0, res.stderr[-2000:]
-        outs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    outs = [_run_on_cpu_devices(_HANDOVER_SCRIPT, n) for n in (1, 8)]
     assert [o["n_dev"] for o in outs] == [1, 8]
     assert outs[0]["outcome"] == outs[1]["outcome"]
     np.testing.assert_allclose(outs[0]["x"], outs[1]["x"], atol=1e-5)

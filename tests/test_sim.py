@@ -436,15 +436,7 @@ def test_handover_scene_physics_in_c_mujoco():
 # ----------------------------------------------------------------------------- MJX handover
 
 
-def _handover_trial(direction, tau, t_trigger, T=400, t0=0.3, Th=0.9, start=(1.05, 0.15, 0.05),
-                    end=(0.62, -0.10, 0.25)):
-    t = np.arange(T) * H.DT_TICK
-    u = np.clip((t - t0) / Th, 0, 1)
-    b = 10 * u**3 - 15 * u**4 + 6 * u**5
-    hand = np.asarray(start)[None] + (np.asarray(end) - np.asarray(start))[None] * b[:, None]
-    return H.HandoverTrial(hand=hand.astype(np.float32), goal_noise=np.zeros((T, 3), np.float32),
-                           t_trigger=np.float32(t_trigger), tau=np.float32(tau),
-                           direction=np.int32(direction), t_human_end=np.float32(t0 + Th))
+_handover_trial = H.scripted_trial
 
 
 @pytest.fixture(scope="module")
