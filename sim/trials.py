@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtele.sim import plank as P
+from jaxtele.sim.handover import resolve_backend  # one backend rule for both scenes
 from jaxtele.sim.users import UserParams, observe_user, validate_users
 
 from jaxtele.errors import RangeError, ShapeError
@@ -38,6 +39,8 @@ class PlankTrials(NamedTuple):
     t_grasp: jax.Array       # s (inf: never)
     t_end: jax.Array         # s (inf: timeout)
     logs: P.TickLog | None   # per tick, leading (n_users, tries, T) (return_logs=True)
+    q_user: jax.Array | None = None  # (n_users, tries, T, 2, 3) the angles the trial was
+    #                                   commanded with, after the sensor (return_logs=True)
 
 
 def _check_common(key, tries, duration):
@@ -188,29 +191,12 @@ def _closed_loop_c(technique: str, params, qm, valid, lean, yaw, threads=None):
     st = jax.vmap(init_agent_state)(jnp.asarray(q0))
     carry = (st, jnp.zeros((B, 3), jnp.float32))
 
-    def controller(carry, log, inp):
+    def controller(carry, log, inp):   # _agent_tick casts the float64 C state to float32
         st, base = carry
-        log = P.TickLog(plank_pos=log.plank_pos.astype(np.float32),
-                        plank_quat=log.plank_quat.astype(np.float32), contact=log.contact,
-                        q_arms=log.q_arms.astype(np.float32), base=log.base, ee=log.ee)
         st, base, cmd = _agent_tick_batch(technique, params, st, base, log, inp)
         return (st, base), cmd
 
     return closed_loop_c(controller, carry, (qm, valid, lean, yaw), q0, threads=threads)
-
-
-BACKENDS = ("auto", "mjx", "c")
-
-
-def resolve_backend(backend: str) -> str:
-    """``"auto"`` -> ``"c"`` on a CPU-only JAX, ``"mjx"`` with an accelerator; checks the name."""
-    from jaxtele.errors import UnknownNameError
-
-    if backend not in BACKENDS:
-        raise UnknownNameError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
-    if backend == "auto":
-        return "c" if jax.default_backend() == "cpu" else "mjx"
-    return backend
 
 
 def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int = 5, *,
@@ -293,7 +279,8 @@ def run_plank_trials(key, technique, agent_params, users: UserParams, tries: int
     return PlankTrials(
         outcome=sh(out.outcome), grasped=sh(out.grasped), transported=sh(out.transported),
         t_grasp=sh(out.t_grasp), t_end=sh(out.t_end),
-        logs=jax.tree.map(sh, logs) if return_logs else None)
+        logs=jax.tree.map(sh, logs) if return_logs else None,
+        q_user=sh(qm) if return_logs else None)
 
 
 def plank_rates(res: PlankTrials) -> dict:

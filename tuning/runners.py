@@ -67,15 +67,16 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
                  backend="auto"):
     """Avateering trials of ``design`` in the plank scene (seed 1). See the module docstring."""
     import jax
-    import jax.numpy as jnp
 
     trials_mod = _need("jaxtele.sim.trials")
     users_mod = _need("jaxtele.sim.users")
     plank = _need("jaxtele.sim.plank")
     from jaxtele.tuning.studies import AvateeringOutcome
 
+    backend = trials_mod.resolve_backend(backend)
     plank.plank_scene()
-    plank.plank_mjx_model()  # build the (cached) MJX model eagerly: inside jit it would cache a tracer
+    if backend == "mjx":   # build the (cached) MJX model eagerly: inside jit it would cache a tracer
+        plank.plank_mjx_model()
     tries = int(design.attempt.max()) + 1
     users = users_mod.sample_users(jax.random.PRNGKey(user_seed), n_users, AVATEERING_POPULATION)
     key = jax.random.PRNGKey(seed)
@@ -84,8 +85,6 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
     release = np.zeros(N, bool)
     code = np.zeros(N, np.int32)
     metrics = {k: np.full(N, np.nan) for k in ("dev_cm", "dev_max_cm", "override_frac")}
-    scene = plank.plank_scene()
-    T = int(round(PLANK_DURATION_S / scene.dt_tick))
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -99,14 +98,7 @@ def plank_runner(seed, design, agent_params, n_users, user_seed, batch_size=None
             res = trials_mod.run_plank_trials(kb, name, agent_params, ub, tries,
                                               duration=PLANK_DURATION_S, return_logs=True,
                                               backend=backend)
-            # the user's commanded angles of the same trials (same keys as run_plank_trials)
-            B = (b - a) * tries
-            rep = jax.tree_util.tree_map(lambda x: jnp.repeat(jnp.asarray(x, jnp.float32), tries, 0), ub)
-            keys = jax.random.split(kb, B)
-            from jaxtele.sim.sensor import sensor_params
-
-            qm = trials_mod._observe_batch(rep, keys, sensor_params(), T, 2)[0]
-            met = _dev_metrics(res.logs, qm, b - a, tries)
+            met = _dev_metrics(res.logs, res.q_user, b - a, tries)
             out = np.asarray(res.outcome)
             gr = np.asarray(res.grasped)
             sel = (design.technique == j) & (design.user >= a) & (design.user < b)
